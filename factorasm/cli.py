@@ -1,0 +1,165 @@
+"""The ``factorasm`` command line: ``factorasm SUBCOMMAND --help`` documents each one."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+
+from factorasm.assembly import AssemblyState, StateVocabulary, load_model, reachable_states, relabel
+from factorasm.assembly.labels import actions_from_labels, parse_paper_label, read_labels, state_sequence
+from factorasm.errors import FactorasmError
+
+DEFAULT_MODEL = Path("models") / "ikea_chair.toml"
+
+CHAIR_BUILD = (
+    "connect(left_side, front_beam, hole_1-hole_1)",
+    "connect(left_side, back_beam, hole_2-hole_1)",
+    "connect(right_side, front_beam, hole_1-hole_2)",
+    "connect(right_side, back_beam, hole_2-hole_2)",
+    "connect(front_beam, seat, hole_3-hole_1)",
+    "connect(back_beam, seat, hole_3-hole_2)",
+    "connect(left_side, backrest, hole_3-hole_1)",
+    "connect(right_side, backrest, hole_3-hole_2)",
+)
+"""One build of the chair in the paper's label notation, one edge per action."""
+
+
+def _demo(args: argparse.Namespace) -> int:
+    model = load_model(args.model)
+    print(f"model {model.name}: {model.description}")
+    for part in model.part_names:
+        part_type = model.type_of(part)
+        print(f"  {part:<11} type {part_type.name:<10} contacts {', '.join(part_type.contact_names)}"
+              f"  (symmetry group of order {len(part_type.group)})")
+    rows = [parse_paper_label(text, start=10.0 * i, end=10.0 * i + 8.0) for i, text in enumerate(CHAIR_BUILD)]
+    states = state_sequence(rows, model)
+    print("\nA build, one labelled edge per action; each action recovered as a state difference:")
+    for k, (row, labelled) in enumerate(zip(rows, actions_from_labels(rows, model)), start=1):
+        recovered = states[k] - states[k - 1]
+        relation = "==" if recovered == labelled.action else "!="
+        print(f"  s{k} = {row.paper_form():<48} s{k}-s{k-1} {relation} label  "
+              f"components {len(states[k].components)}")
+    final = states[-1]
+    print(f"\nfinished chair: {len(final)} joints, one component; "
+          f"T_left_side_right_side translation = {final.relative_pose('left_side', 'right_side')[:3, 3].round(3)} m")
+    swapped = relabel(final, {"front_beam": "back_beam", "back_beam": "front_beam"})
+    print(f"swapping the identical beams gives a different labelled state ({swapped != final}) "
+          f"that is equivalent up to symmetry ({swapped.equivalent(final)})")
+    start = time.perf_counter()
+    reachable = StateVocabulary(model, reachable_states(model))
+    elapsed = time.perf_counter() - start
+    by_joints = Counter(len(state) for state in reachable)
+    print(f"\nreachable from the empty state, up to symmetry: {len(reachable)} states "
+          f"({elapsed:.1f} s); by number of joints: {dict(sorted(by_joints.items()))}")
+    sub_assemblies = StateVocabulary(model, (AssemblyState.from_joints(model, subset) for subset in _subsets(final)))
+    print(f"sub-assemblies of the finished chair, up to symmetry: {len(sub_assemblies)}; "
+          f"states of this build: {len(StateVocabulary(model, states))}")
+    return 0
+
+
+def _subsets(state: AssemblyState):
+    joints = sorted(state.joints)
+    for mask in range(1 << len(joints)):
+        yield [j for i, j in enumerate(joints) if mask >> i & 1]
+
+
+def _states(args: argparse.Namespace) -> int:
+    model = load_model(args.model)
+    start = time.perf_counter()
+    states = list(reachable_states(model, max_states=args.max_states, max_actions=args.max_actions))
+    elapsed = time.perf_counter() - start
+    result = {
+        "model": model.name,
+        "states": len(states),
+        "by_joint_count": {str(k): v for k, v in sorted(Counter(len(s) for s in states).items())},
+        "seconds": round(elapsed, 3),
+        "bounded_by": {"max_states": args.max_states, "max_actions": args.max_actions},
+    }
+    print(json.dumps(result, indent=1) if args.json else
+          f"{result['states']} states ({elapsed:.1f} s); by joints {result['by_joint_count']}")
+    return 0
+
+
+def _labels(args: argparse.Namespace) -> int:
+    model = load_model(args.model)
+    rows = read_labels(args.labels, model)
+    states = state_sequence(rows, model, source=args.labels)
+    for labelled, before, after in zip(actions_from_labels(rows, model, args.labels), states, states[1:]):
+        print(f"[{labelled.start:8.2f}, {labelled.end:8.2f}] {after - before!r}")
+    print(f"{len(states) - 1} actions, {len(StateVocabulary(model, states))} distinct states up to symmetry")
+    return 0
+
+
+def _assembly101(args: argparse.Namespace) -> int:
+    from factorasm.data.assembly101 import coverage_report
+
+    report = coverage_report(args.directory)
+    print(json.dumps(report, indent=1))
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from factorasm.experiments.bench import bench_symmetry
+
+    result = bench_symmetry(args.model, args.max_states, args.seed)
+    print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = argparse.ArgumentParser(prog="factorasm", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    demo = commands.add_parser("demo", help="tour the assembly algebra on the chair model")
+    demo.add_argument("model", nargs="?", default=DEFAULT_MODEL, type=Path, help="model file (default %(default)s)")
+    demo.set_defaults(run=_demo)
+
+    states = commands.add_parser("states", help="enumerate the states reachable from the empty state")
+    states.add_argument("model", type=Path, help="model file, e.g. models/duplo.toml")
+    states.add_argument("--max-states", type=int, default=None, help="stop after this many states")
+    states.add_argument("--max-actions", type=int, default=None, help="only states within this many actions")
+    states.add_argument("--json", action="store_true", help="print one JSON object")
+    states.set_defaults(run=_states)
+
+    labels = commands.add_parser("labels", help="replay a labels.csv file on a model")
+    labels.add_argument("model", type=Path)
+    labels.add_argument("labels", type=Path)
+    labels.set_defaults(run=_labels)
+
+    bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
+    bench.add_argument("name", choices=["symmetry"], help="symmetry: canonical keys and look-ups")
+    bench.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file (default %(default)s)")
+    bench.add_argument("--max-states", type=int, default=2000, help="states to enumerate (default %(default)s)")
+    bench.add_argument("--seed", type=int, default=0, help="seed of the random relabellings")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.set_defaults(run=_bench)
+
+    a101 = commands.add_parser("assembly101", help="replay Assembly101 attach/detach logs, print counts")
+    a101.add_argument("directory", type=Path, help="folder of Assembly101 sequence CSV files")
+    a101.set_defaults(run=_assembly101)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; a library error prints one line to stderr and exits with status 2."""
+    args = build_parser().parse_args(argv)
+    for name in ("max_states", "max_actions"):
+        value = getattr(args, name, None)
+        if value is not None and value < 0:
+            print(f"factorasm: --{name.replace('_', '-')} must be >= 0, got {value}", file=sys.stderr)
+            return 2
+    try:
+        return args.run(args)
+    except FactorasmError as error:
+        print(f"factorasm: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Datasets: on-disk formats, loaders and readers of public annotation formats."""

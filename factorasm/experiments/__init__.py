@@ -1,0 +1,1 @@
+"""Experiments: benchmarks now; metrics, cross-validation, reports and plots as they land."""

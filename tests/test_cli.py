@@ -1,0 +1,55 @@
+"""The command line: the main job runs, errors are one line and exit status 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from factorasm.cli import main
+from tests.conftest import ROOT
+
+
+def test_demo_runs_the_algebra_tour(capsys):
+    assert main(["demo", str(ROOT / "models" / "ikea_chair.toml")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("== label") == 8 and "!=" not in out
+    assert "equivalent up to symmetry (True)" in out
+    assert "reachable from the empty state, up to symmetry: 1779 states" in out
+
+
+def test_states_json_is_bounded(capsys):
+    assert main(["states", str(ROOT / "models" / "duplo.toml"), "--max-states", "5", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["states"] == 5 and result["by_joint_count"]["0"] == 1
+
+
+def test_bench_symmetry_prints_one_json_object(capsys):
+    assert main(["bench", "symmetry", "--model", str(ROOT / "models" / "ikea_chair.toml"),
+                 "--max-states", "40", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["states"] == 40 and result["relabelled_lookups_found"] == 40
+    assert result["keys_per_s"] > 0
+
+
+def test_labels_replay_and_bad_label_file(tmp_path, capsys):
+    good = tmp_path / "labels.csv"
+    good.write_text("start,end,action,object,target,contacts\n1,2,connect,left_side,front_beam,hole_1-hole_1\n")
+    assert main(["labels", str(ROOT / "models" / "ikea_chair.toml"), str(good)]) == 0
+    assert "1 actions" in capsys.readouterr().out
+    bad = tmp_path / "bad.csv"
+    bad.write_text("start,end,action,object,target,contacts\n1,2,connect,left_side,front_beam,hole_1-hole_1\n"
+                   "3,4,disconnect,left_side,back_beam,hole_2-hole_1\n")
+    assert main(["labels", str(ROOT / "models" / "ikea_chair.toml"), str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("factorasm: error:") and "line 3" in err and len(err.strip().splitlines()) == 1
+
+
+def test_missing_model_file_is_a_one_line_error(tmp_path, capsys):
+    assert main(["states", str(tmp_path / "nope.toml")]) == 2
+    assert "nope.toml" in capsys.readouterr().err
+
+
+def test_console_entry_point_is_installed():
+    result = subprocess.run([sys.executable, "-m", "factorasm.cli", "--help"], capture_output=True, text=True)
+    assert result.returncode == 0 and "demo" in result.stdout and "bench" in result.stdout
