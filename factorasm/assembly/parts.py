@@ -154,6 +154,11 @@ class PartType:
         """The contact point called ``name`` (``KeyError`` if absent)."""
         return self.contacts[self.contact_index[name]]
 
+    def relabel_contact(self, element: SymmetryElement, contact: str) -> tuple[str, int]:
+        """The contact ``contact`` is relabelled to under ``element``, and its twist offset phi."""
+        index = self.contact_index[contact]
+        return self.contacts[element.permutation[index]].name, element.twist_offsets_deg[index]
+
     def orbit_of(self, contact: str) -> int:
         """Smallest contact index in the orbit of ``contact`` under the symmetry group."""
         return self._orbits[self.contact_index[contact]]

@@ -141,11 +141,9 @@ def map_joint(
     ends = []
     twist = joint.twist_deg
     for part, contact in joint.ends:
-        part_type = model.type_of(part)
-        index = part_type.contact_index[contact]
-        element = elements[part]
-        ends.append((part_map[part], part_type.contacts[element.permutation[index]].name))
-        twist += element.twist_offsets_deg[index]
+        image_contact, phi = model.type_of(part).relabel_contact(elements[part], contact)
+        ends.append((part_map[part], image_contact))
+        twist += phi
     (a, ca), (b, cb) = ends
     return Joint(a, ca, b, cb, twist)
 
@@ -247,9 +245,7 @@ def _extend(
             if other in part_map:
                 continue
             # The joint's image end on the mapped side fixes the image of ``other``.
-            part_type = model.type_of(part)
-            index = part_type.contact_index[joint.contact_on(part)]
-            image_contact = part_type.contacts[elements[part].permutation[index]].name
+            image_contact, _ = model.type_of(part).relabel_contact(elements[part], joint.contact_on(part))
             target_joint = t.occupant(part_map[part], image_contact)
             if target_joint is None:
                 return False
@@ -257,10 +253,9 @@ def _extend(
             if image in part_map.values() or model.part_type_of[image] != model.part_type_of[other]:
                 return False
             other_type = model.type_of(other)
-            other_index = other_type.contact_index[joint.contact_on(other)]
             image_other_contact = target_joint.contact_on(image)
             for element in other_type.group:
-                if other_type.contacts[element.permutation[other_index]].name != image_other_contact:
+                if other_type.relabel_contact(element, joint.contact_on(other))[0] != image_other_contact:
                     continue
                 part_map[other], elements[other] = image, element
                 if _consistent(s, t, other, part_map, elements) and _extend(s, t, part_map, elements):
