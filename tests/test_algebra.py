@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pickle
 
+import networkx as nx
 import numpy as np
 import pytest
 from hypothesis import given
@@ -85,6 +86,12 @@ def test_components_partition_parts_and_follow_joints(model, data):
     assert sorted(parts) == sorted(model.part_names)
     adjacency = state.adjacency()
     assert (adjacency == adjacency.T).all() and not adjacency.diagonal().any()
+    graph = state.to_graph()
+    assert graph.number_of_edges() == len(state.joints)
+    assert sorted(map(sorted, nx.connected_components(graph))) == sorted(map(sorted, state.components))
+    np.testing.assert_array_equal(
+        (nx.to_numpy_array(graph, nodelist=model.part_names) > 0).astype(np.int8), adjacency
+    )
     # Two parts share a component iff adjacency's transitive closure links them.
     reach = (adjacency + np.eye(len(parts), dtype=int)) > 0
     for _ in range(len(parts)):
@@ -213,6 +220,15 @@ def test_disconnecting_a_missing_joint_names_it(chair):
     missing = J("left_side", "hole_2", "back_beam", "hole_1")
     with pytest.raises(JointNotFoundError, match=str(missing)):
         Action.disconnect(chair, [missing]).apply(state)
+
+
+def test_joint_twists_must_be_whole_degrees():
+    assert Joint("a", "c", "b", "d", 450).twist_deg == 90
+    assert Joint("b", "d", "a", "c", 90) == Joint("a", "c", "b", "d", 90)
+    with pytest.raises(ValueError, match="whole number"):
+        Joint("a", "c", "b", "d", 90.5)
+    with pytest.raises(ValueError, match="whole number"):
+        Joint("a", "c", "b", "d", True)
 
 
 def test_unknown_names_list_the_valid_choices(chair):

@@ -321,7 +321,12 @@ def test_contact_position_not_a_vector(tmp_path: Path) -> None:
 @pytest.mark.parametrize("x_axis", ["[1, 0, 0]", "[-2, 0, 0]"])
 def test_contact_normal_parallel_to_x_axis(tmp_path: Path, x_axis: str) -> None:
     error, path = load_error(tmp_path, variant(("normal = [1, 0, 0], x_axis = [0, 0, 1]", f"normal = [1, 0, 0], x_axis = {x_axis}")))
-    assert_names(error, path, "part_types.block.contacts.hole_2", "parallel")
+    assert_names(error, path, "part_types.block.contacts.hole_2.x_axis", "must be perpendicular to normal")
+
+
+def test_contact_x_axis_not_quite_perpendicular_is_refused_not_straightened(tmp_path: Path) -> None:
+    error, path = load_error(tmp_path, variant(("normal = [1, 0, 0], x_axis = [0, 0, 1]", "normal = [1, 0, 0], x_axis = [0.001, 0, 1]")))
+    assert_names(error, path, "part_types.block.contacts.hole_2.x_axis", "perpendicular")
 
 
 def test_contact_zero_normal(tmp_path: Path) -> None:
@@ -375,7 +380,7 @@ def test_grid_missing_field(tmp_path: Path, field: str) -> None:
 
 def test_grid_normal_parallel_to_x_axis(tmp_path: Path) -> None:
     error, path = load_error(tmp_path, variant(("normal = [0, 0, -1]\nx_axis = [1, 0, 0]", "normal = [0, 0, -1]\nx_axis = [0, 0, 3]")))
-    assert_names(error, path, "part_types.block.contact_grids[0]", "parallel")
+    assert_names(error, path, "part_types.block.contact_grids[0].x_axis", "must be perpendicular to normal")
 
 
 def test_grid_not_an_array_of_tables(tmp_path: Path) -> None:

@@ -28,7 +28,10 @@ class Joint:
             object.__setattr__(self, "contact_a", self.contact_b)
             object.__setattr__(self, "part_b", a)
             object.__setattr__(self, "contact_b", ca)
-        object.__setattr__(self, "twist_deg", int(self.twist_deg) % 360)
+        twist = self.twist_deg
+        if isinstance(twist, bool) or not float(twist).is_integer():
+            raise ValueError(f"joint twist must be a whole number of degrees, got {twist!r}")
+        object.__setattr__(self, "twist_deg", int(twist) % 360)
 
     @property
     def parts(self) -> tuple[str, str]:

@@ -165,6 +165,13 @@ def _part_type(reader: _Reader, type_name: str, raw: Any, key: str) -> PartType:
     return PartType(type_name, contacts, symmetries, mesh)
 
 
+def _check_perpendicular(reader: _Reader, normal: np.ndarray, x_axis: np.ndarray, key: str) -> None:
+    """Refuse an x axis that is not perpendicular to the normal (no silent re-orthogonalising)."""
+    norms = np.linalg.norm(normal) * np.linalg.norm(x_axis)
+    if norms > 0 and abs(normal @ x_axis) > 1e-9 * norms:
+        raise reader.fail(f"{key}.x_axis", f"must be perpendicular to normal {normal.tolist()}, got {x_axis.tolist()}")
+
+
 def _contact(reader: _Reader, contact_name: str, raw: Any, key: str) -> ContactPoint:
     table = reader.table(raw, key, _CONTACT_KEYS)
     reader.name(contact_name, key)
@@ -178,6 +185,7 @@ def _contact(reader: _Reader, contact_name: str, raw: Any, key: str) -> ContactP
     position = reader.vector(table["position"], f"{key}.position")
     normal = reader.vector(table["normal"], f"{key}.normal")
     x_axis = reader.vector(table["x_axis"], f"{key}.x_axis")
+    _check_perpendicular(reader, normal, x_axis, key)
     try:
         pose = frame_from_axes(position, normal, x_axis)
     except ValueError as error:
@@ -197,6 +205,7 @@ def _contact_grid(reader: _Reader, raw: Mapping[str, Any], key: str) -> list[Con
     center = reader.vector(reader.required(raw, "center", key), f"{key}.center")
     normal = reader.vector(reader.required(raw, "normal", key), f"{key}.normal")
     x_axis = reader.vector(reader.required(raw, "x_axis", key), f"{key}.x_axis")
+    _check_perpendicular(reader, normal, x_axis, key)
     try:
         frame = frame_from_axes(center, normal, x_axis)
     except ValueError as error:

@@ -14,6 +14,7 @@ from collections.abc import Iterable, Iterator
 from functools import cached_property
 from typing import TYPE_CHECKING
 
+import networkx as nx
 import numpy as np
 from numpy.typing import NDArray
 
@@ -124,6 +125,20 @@ class AssemblyState:
     def edges(self) -> tuple[tuple[str, str], ...]:
         """Sorted distinct part pairs joined by at least one joint."""
         return tuple(sorted({joint.parts for joint in self.joints}))
+
+    def to_graph(self) -> nx.MultiGraph:
+        """The kinematic graph as a networkx multigraph: a node per part (attribute ``type``),
+        an edge per joint (attributes ``joint``, ``contacts`` as {part: contact}, ``twist_deg``)."""
+        graph = nx.MultiGraph(model=self.model.name)
+        for part in self.model.part_names:
+            graph.add_node(part, type=self.model.part_type_of[part])
+        for joint in sorted(self.joints):
+            graph.add_edge(
+                joint.part_a, joint.part_b, key=str(joint), joint=joint,
+                contacts={joint.part_a: joint.contact_a, joint.part_b: joint.contact_b},
+                twist_deg=joint.twist_deg,
+            )
+        return graph
 
     def joints_between(self, part_a: str, part_b: str) -> frozenset[Joint]:
         """The joints whose ends are ``part_a`` and ``part_b`` (either order)."""
