@@ -84,3 +84,7 @@ class OutOfVocabularyError(FactorasmError, KeyError):
     """A state that a closed vocabulary does not contain."""
 
     __str__ = Exception.__str__
+
+
+class SegmentalInputError(FactorasmError, ValueError):
+    """Bad input to the semi-Markov layer: NaN scores, shapes, duration bounds, dead paths."""

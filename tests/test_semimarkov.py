@@ -1,0 +1,180 @@
+"""The semi-Markov CRF against brute-force enumeration of every segmentation."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.special import logsumexp
+
+from factorasm.errors import SegmentalInputError
+from factorasm.segmental import Segment, SemiMarkovCRF, Transitions, labels_to_segments, segments_to_labels
+
+
+def all_labellings(crf: SemiMarkovCRF, num_frames: int):
+    """Every segmentation of 0..T-1 and every state sequence with no repeated neighbours."""
+    for cuts in itertools.product((False, True), repeat=num_frames - 1):
+        starts = [0] + [i + 1 for i, cut in enumerate(cuts) if cut]
+        ends = [i for i, cut in enumerate(cuts) if cut] + [num_frames - 1]
+        for states in itertools.product(range(crf.num_states), repeat=len(starts)):
+            if any(a == b for a, b in zip(states, states[1:])):
+                continue
+            yield [Segment(s, b, e) for s, b, e in zip(states, starts, ends)]
+
+
+@st.composite
+def problems(draw):
+    """A random CRF (dense or sparse, some -inf entries, durations or not) and scores."""
+    num_states = draw(st.integers(1, 3))
+    num_frames = draw(st.integers(1, 7))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    weights = rng.normal(size=(num_states, num_states))
+    weights[rng.random(weights.shape) < 0.25] = -np.inf
+    np.fill_diagonal(weights, -np.inf)
+    if draw(st.booleans()):
+        src, dst = np.nonzero(np.isfinite(weights))
+        transitions = Transitions.sparse(num_states, src, dst, weights[src, dst])
+    else:
+        transitions = Transitions.dense(weights)
+    max_duration = rng.integers(1, num_frames + 2, size=num_states)
+    durations = rng.normal(size=(num_states, max_duration.max())) if draw(st.booleans()) else None
+    start = rng.normal(size=num_states)
+    start[rng.random(num_states) < 0.2] = -np.inf
+    crf = SemiMarkovCRF(transitions, start, rng.normal(size=num_states), max_duration, durations,
+                        w_obs=rng.uniform(0.2, 2), w_seq=rng.uniform(0.2, 2), w_dur=rng.uniform(0.2, 2))
+    scores = rng.normal(size=(num_frames, num_states))
+    scores[rng.random(scores.shape) < 0.1] = -np.inf
+    return crf, scores
+
+
+@given(problems())
+def test_decode_log_partition_and_marginals_equal_enumeration(problem):
+    crf, scores = problem
+    labellings = list(all_labellings(crf, scores.shape[0]))
+    values = np.array([crf.score(scores, segments) for segments in labellings])
+    if not np.isfinite(values).any():
+        with pytest.raises(SegmentalInputError, match="impossible"):
+            crf.decode(scores)
+        assert crf.log_partition(scores) == -np.inf
+        return
+    log_z = logsumexp(values)
+    assert crf.log_partition(scores) == pytest.approx(log_z, abs=1e-9)
+    best = crf.decode_segments(scores)
+    assert crf.score(scores, best) == pytest.approx(values.max(), abs=1e-9)
+    assert crf.forward(scores, __import__("factorasm.segmental.semiring", fromlist=["MaxSemiring"]).MaxSemiring).total == pytest.approx(values.max(), abs=1e-9)
+    frames = np.zeros(scores.shape)
+    starts = np.zeros(scores.shape)
+    ends = np.zeros(scores.shape)
+    for segments, value in zip(labellings, values):
+        p = np.exp(value - log_z)
+        for state, first, last in segments:
+            frames[first:last + 1, state] += p
+            starts[first, state] += p
+            ends[last, state] += p
+    marginals = crf.marginals(scores)
+    np.testing.assert_allclose(marginals.frames, frames, atol=1e-9)
+    np.testing.assert_allclose(marginals.starts, starts, atol=1e-9)
+    np.testing.assert_allclose(marginals.ends, ends, atol=1e-9)
+    assert marginals.log_partition == pytest.approx(log_z, abs=1e-9)
+
+
+@given(problems(), st.data())
+def test_known_segments_mode_equals_enumeration(problem, data):
+    crf, scores = problem
+    num_frames = scores.shape[0]
+    cuts = data.draw(st.lists(st.booleans(), min_size=num_frames - 1, max_size=num_frames - 1))
+    starts = [0] + [i + 1 for i, cut in enumerate(cuts) if cut]
+    ends = [i for i, cut in enumerate(cuts) if cut] + [num_frames - 1]
+    boundaries = list(zip(starts, ends))
+    candidates = []
+    for states in itertools.product(range(crf.num_states), repeat=len(boundaries)):
+        if all(a != b for a, b in zip(states, states[1:])):
+            segments = [Segment(s, b, e) for s, (b, e) in zip(states, boundaries)]
+            candidates.append((crf.score(scores, segments), states))
+    best = max((c for c in candidates), default=(-np.inf, None), key=lambda c: c[0])
+    if not np.isfinite(best[0]):
+        with pytest.raises(SegmentalInputError):
+            crf.classify_segments(scores, boundaries)
+        return
+    states = crf.classify_segments(scores, boundaries)
+    chosen = [Segment(int(s), b, e) for s, (b, e) in zip(states, boundaries)]
+    assert crf.score(scores, chosen) == pytest.approx(best[0], abs=1e-9)
+
+
+def test_long_sequences_stay_finite_and_normalised():
+    rng = np.random.default_rng(1)
+    num_states, num_frames = 6, 5000
+    weights = np.log(rng.dirichlet(np.ones(num_states - 1), size=num_states))
+    matrix = np.full((num_states, num_states), -np.inf)
+    for s in range(num_states):
+        matrix[s, [k for k in range(num_states) if k != s]] = weights[s]
+    crf = SemiMarkovCRF(matrix, np.zeros(num_states), np.zeros(num_states), 40)
+    scores = rng.normal(size=(num_frames, num_states)) * 3
+    marginals = crf.marginals(scores)
+    assert np.isfinite(marginals.log_partition)
+    np.testing.assert_allclose(marginals.frames.sum(axis=1), 1.0, atol=1e-8)
+    assert marginals.frames.min() > -1e-9
+    labels = crf.decode(scores)
+    assert labels.shape == (num_frames,)
+    assert max(seg.end - seg.start + 1 for seg in labels_to_segments(labels)) <= 40
+
+
+def test_fit_counts_segments_not_frames():
+    sequences = [np.array([0, 0, 0, 1, 1, 2, 2, 2]), np.array([0, 0, 1, 1, 1, 2])]
+    crf = SemiMarkovCRF.fit(sequences, 3)
+    dense = crf.transitions.to_dense()
+    assert dense[0, 1] == 0.0 and dense[1, 2] == 0.0  # log 1: 0 -> 1 -> 2 always
+    assert np.isneginf(dense[0, 2]) and np.isneginf(np.diag(dense)).all()
+    assert crf.start[0] == 0.0 and np.isneginf(crf.start[1:]).all()
+    assert crf.max_duration.tolist() == [3, 3, 3]
+    # State 0 lasted 3 and 2 frames: histogram (0, 1, 1) + 1 smoothing over d = 1..3.
+    np.testing.assert_allclose(np.exp(crf.duration_log_prob[0]), [1 / 5, 2 / 5, 2 / 5])
+    # With flat scores only the sequence model speaks: 0 -> 1 -> 2 over 8 frames, durations
+    # (3, 2, 3) or (2, 3, 3) (each (2/5)^3) beat (3, 3, 2) ((2/5)^2 * 1/5).
+    assert crf.decode(np.zeros((8, 3))).tolist() in ([0, 0, 0, 1, 1, 2, 2, 2], [0, 0, 1, 1, 1, 2, 2, 2])
+    smoothed = SemiMarkovCRF.fit(sequences, 3, transition_smoothing=1.0)
+    np.testing.assert_allclose(np.exp(smoothed.transitions.to_dense()[0]), [0, 3 / 4, 1 / 4])
+
+
+def test_segments_and_labels_convert_both_ways():
+    labels = np.array([2, 2, 0, 1, 1, 1])
+    segments = labels_to_segments(labels)
+    assert segments == [Segment(2, 0, 1), Segment(0, 2, 2), Segment(1, 3, 5)]
+    assert segments_to_labels(segments).tolist() == labels.tolist()
+
+
+# -------------------------------------------------------------------------------- bad input
+def _crf(num_states: int = 2, max_duration=3) -> SemiMarkovCRF:
+    matrix = np.zeros((num_states, num_states))
+    np.fill_diagonal(matrix, -np.inf)
+    return SemiMarkovCRF(matrix, np.zeros(num_states), np.zeros(num_states), max_duration)
+
+
+def test_nan_and_shape_errors_name_the_culprit():
+    scores = np.zeros((4, 2))
+    scores[2, 1] = np.nan
+    with pytest.raises(SegmentalInputError, match=r"log_scores\[2, 1\] is NaN"):
+        _crf().decode(scores)
+    with pytest.raises(SegmentalInputError, match=r"\(T, S=2\)"):
+        _crf().log_partition(np.zeros((4, 3)))
+    with pytest.raises(SegmentalInputError, match="start must have shape"):
+        SemiMarkovCRF(np.full((2, 2), -np.inf), np.zeros(3), np.zeros(2), 2)
+
+
+def test_duration_bound_below_one_and_self_transitions_are_refused():
+    with pytest.raises(SegmentalInputError, match="max_duration must be integers >= 1"):
+        _crf(max_duration=0)
+    with pytest.raises(SegmentalInputError, match="self-transitions"):
+        SemiMarkovCRF(np.zeros((2, 2)), np.zeros(2), np.zeros(2), 2)
+
+
+def test_transitions_that_rule_out_every_path_name_the_frame():
+    # No transitions at all and segments of at most 3 frames: frame 3 cannot be reached.
+    crf = SemiMarkovCRF(np.full((2, 2), -np.inf), np.zeros(2), np.zeros(2), 3)
+    with pytest.raises(SegmentalInputError, match="frame 3"):
+        crf.decode(np.zeros((6, 2)))
+    assert crf.log_partition(np.zeros((6, 2))) == -np.inf
+    assert crf.decode(np.zeros((3, 2))).tolist() in ([0, 0, 0], [1, 1, 1])
