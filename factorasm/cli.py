@@ -104,9 +104,12 @@ def _assembly101(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from factorasm.experiments.bench import bench_symmetry
+    from factorasm.experiments.bench import bench_decode, bench_symmetry
 
-    result = bench_symmetry(args.model, args.max_states, args.seed)
+    if args.name == "symmetry":
+        result = bench_symmetry(args.model, args.max_states, args.seed)
+    else:
+        result = bench_decode(args.frames, args.states, args.max_duration, args.successors, args.seed)
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
     return 0
 
@@ -133,7 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     labels.set_defaults(run=_labels)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
-    bench.add_argument("name", choices=["symmetry"], help="symmetry: canonical keys and look-ups")
+    bench.add_argument("name", choices=["symmetry", "decode"],
+                       help="symmetry: canonical keys and look-ups; decode: semi-Markov inference")
+    bench.add_argument("--frames", type=int, default=10_000, help="decode: T (default %(default)s)")
+    bench.add_argument("--states", type=int, default=300, help="decode: S (default %(default)s)")
+    bench.add_argument("--max-duration", type=int, default=300, help="decode: D (default %(default)s)")
+    bench.add_argument("--successors", type=int, default=10, help="decode: sparse successors per state")
     bench.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file (default %(default)s)")
     bench.add_argument("--max-states", type=int, default=2000, help="states to enumerate (default %(default)s)")
     bench.add_argument("--seed", type=int, default=0, help="seed of the random relabellings")

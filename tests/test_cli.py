@@ -53,3 +53,12 @@ def test_missing_model_file_is_a_one_line_error(tmp_path, capsys):
 def test_console_entry_point_is_installed():
     result = subprocess.run([sys.executable, "-m", "factorasm.cli", "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "demo" in result.stdout and "bench" in result.stdout
+
+
+def test_bench_decode_prints_times_and_memory(capsys):
+    assert main(["bench", "decode", "--frames", "50", "--states", "6", "--max-duration", "5",
+                 "--successors", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    for case in ("dense", "sparse"):
+        for method in ("decode", "log_partition"):
+            assert result[f"{case}_{method}_s"] >= 0 and result[f"{case}_{method}_peak_mb"] >= 0

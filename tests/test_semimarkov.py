@@ -178,3 +178,28 @@ def test_transitions_that_rule_out_every_path_name_the_frame():
         crf.decode(np.zeros((6, 2)))
     assert crf.log_partition(np.zeros((6, 2))) == -np.inf
     assert crf.decode(np.zeros((3, 2))).tolist() in ([0, 0, 0], [1, 1, 1])
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_blocked_windows_equal_the_direct_windows(sparse):
+    """Uniform durations take the O(S)-a-step blocked path; a zero duration table the direct
+    O(D*S) one. Same model, so same tables, on a long problem with impossible frames."""
+    rng = np.random.default_rng(7)
+    num_states, num_frames = 5, 300
+    weights = rng.normal(size=(num_states, num_states))
+    np.fill_diagonal(weights, -np.inf)
+    weights[rng.random(weights.shape) < 0.3] = -np.inf
+    transitions = Transitions.dense(weights)
+    if sparse:
+        src, dst = np.nonzero(np.isfinite(weights))
+        transitions = Transitions.sparse(num_states, src, dst, weights[src, dst])
+    bounds = np.array([7, 7, 3, 12, 1])
+    scores = rng.normal(size=(num_frames, num_states))
+    scores[rng.random(scores.shape) < 0.05] = -np.inf
+    blocked = SemiMarkovCRF(transitions, np.zeros(num_states), np.zeros(num_states), bounds)
+    direct = SemiMarkovCRF(transitions, np.zeros(num_states), np.zeros(num_states), bounds,
+                           np.zeros((num_states, 12)))
+    assert blocked.log_partition(scores) == pytest.approx(direct.log_partition(scores), rel=1e-12)
+    np.testing.assert_allclose(blocked.marginals(scores).frames, direct.marginals(scores).frames, atol=1e-10)
+    assert blocked.score(scores, blocked.decode_segments(scores)) == pytest.approx(
+        direct.score(scores, direct.decode_segments(scores)), rel=1e-12)

@@ -55,3 +55,46 @@ def bench_symmetry(model_path: str | Path, max_states: int, seed: int = 0) -> di
         "relabelled_lookups_found": hits,
         "seed": seed,
     }
+
+
+def bench_decode(num_frames: int, num_states: int, max_duration: int, successors: int, seed: int = 0) -> dict[str, object]:
+    """Wall time and peak traced memory of Viterbi decoding and of the log-partition, for dense
+    transitions and for sparse ones (``successors`` random successors per state), on seeded
+    Gaussian scores. Peak memory is what ``tracemalloc`` sees (numpy allocations included) in
+    a second, untimed run."""
+    import tracemalloc
+
+    import numpy as np
+
+    from factorasm.segmental import SemiMarkovCRF, Transitions
+
+    rng = np.random.default_rng(seed)
+    scores = rng.normal(size=(num_frames, num_states))
+    dense = np.full((num_states, num_states), -np.log(num_states - 1))
+    np.fill_diagonal(dense, -np.inf)
+    src = np.repeat(np.arange(num_states), successors)
+    dst = np.concatenate([
+        rng.choice(np.delete(np.arange(num_states), s), successors, replace=False) for s in range(num_states)
+    ])
+    cases = {
+        "dense": Transitions.dense(dense),
+        "sparse": Transitions.sparse(num_states, src, dst, np.full(src.size, -np.log(successors))),
+    }
+    result: dict[str, object] = {
+        "benchmark": "decode", "T": num_frames, "S": num_states, "D": max_duration,
+        "successors_sparse": successors, "seed": seed,
+        "table_bytes_T_by_S_float64": num_frames * num_states * 8,
+    }
+    for name, transitions in cases.items():
+        crf = SemiMarkovCRF(transitions, np.zeros(num_states), np.zeros(num_states), max_duration)
+        for method in ("decode", "log_partition"):
+            start = time.perf_counter()
+            getattr(crf, method)(scores)
+            elapsed = time.perf_counter() - start
+            tracemalloc.start()  # a second, traced run: tracing slows it, so it is not timed
+            getattr(crf, method)(scores)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            result[f"{name}_{method}_s"] = round(elapsed, 3)
+            result[f"{name}_{method}_peak_mb"] = round(peak / 2**20, 1)
+    return result

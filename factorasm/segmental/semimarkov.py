@@ -254,22 +254,21 @@ class SemiMarkovCRF:
 
     # ------------------------------------------------------------ the recursion
     def forward(self, log_scores: ArrayLike, semiring: Semiring) -> ForwardTables:
-        """Run the forward recursion in ``semiring`` (see the module docstring)."""
+        """Run the forward recursion in ``semiring`` (see the module docstring).
+
+        With no duration distribution, the window reduction over the last ``D_s`` segment
+        openings uses the van Herk / Gil-Werman block decomposition (van Herk, Pattern Recognit.
+        Lett. 1992): a window of length D is the suffix of one block of D frames plus the prefix
+        of the next, so each step costs O(S), not O(D * S). It needs only associativity, so it
+        serves the log semiring as well as the max one.
+        """
         scores = self._check_scores(log_scores)
         num_frames, num_states = scores.shape
         longest = int(self.max_duration.max())
-        # duration[d - 1, s] = w_dur * log p(d | s), -inf beyond D_s.
-        duration = np.zeros((longest, num_states))
-        if self.duration_log_prob is not None:
-            duration = _weighted(self.w_dur, self.duration_log_prob[:, :longest].T)
-        duration[np.arange(longest)[:, None] >= self.max_duration[None, :]] = -np.inf
-        # Impossible frames (-inf) are kept out of the cumulative sums (-inf - -inf is NaN):
-        # a segment is cut off instead when it would reach back past the last one.
+        # Frames scored -inf are kept out of the cumulative sums (-inf - -inf is NaN); instead a
+        # segment may not reach back past them: their openings are cut off once passed.
         impossible = np.isneginf(scores)
-        finite_scores = np.where(impossible, 0.0, self.w_obs * scores)
-        cumulative = np.vstack([np.zeros(num_states), np.cumsum(finite_scores, axis=0)])
-        last_impossible = np.full(num_states, -1)
-        rows = np.arange(longest)[:, None]
+        cumulative = np.vstack([np.zeros(num_states), np.cumsum(np.where(impossible, 0.0, self.w_obs * scores), axis=0)])
         transitions = self.transitions.scaled(self.w_seq)
         enter = np.full((num_frames, num_states), -np.inf)
         end = np.full((num_frames, num_states), -np.inf)
@@ -279,17 +278,20 @@ class SemiMarkovCRF:
         enter[0] = _weighted(self.w_seq, self.start)
         # opened[i, s] = enter[i, s] - C[i, s]: a segment opened at i, minus the sums before it.
         opened = enter - cumulative[:-1]
+        window = (
+            _BlockedWindows(semiring, self.max_duration, num_states)
+            if self.duration_log_prob is None and len(np.unique(self.max_duration)) <= _MAX_BLOCK_GROUPS
+            else _DirectWindows(semiring, self.max_duration, self._duration_table(longest))
+        )
         for t in range(num_frames):
-            first = max(0, t - longest + 1)
-            # Window rows i = t, t-1, ..., first  <->  durations d = 1, 2, ..., t - first + 1.
-            window = opened[t::-1][: t - first + 1] + duration[: t - first + 1]
-            if impossible.any():
-                last_impossible = np.where(impossible[t], t, last_impossible)
-                window = np.where(rows[: t - first + 1] >= t - last_impossible, -np.inf, window)
-            value, arg = semiring.argsum(window, axis=0)
+            if impossible[t].any():
+                cut = np.flatnonzero(impossible[t])
+                opened[max(0, t - longest + 1):t + 1, cut] = -np.inf
+                window.cut(t, cut)
+            value, opening = window.reduce(t, opened)
             end[t] = value + cumulative[t + 1]
             if keep:
-                best_duration[t] = arg + 1
+                best_duration[t] = t - opening + 1
             if t + 1 < num_frames:
                 enter[t + 1], previous = transitions.step(semiring, end[t])
                 opened[t + 1] = enter[t + 1] - cumulative[t + 1]
@@ -297,6 +299,14 @@ class SemiMarkovCRF:
                     best_previous[t + 1] = previous
         total = float(semiring.sum(end[-1] + _weighted(self.w_seq, self.end), axis=0))
         return ForwardTables(enter, end, total, best_duration, best_previous)
+
+    def _duration_table(self, longest: int) -> Array:
+        """(D, S): ``w_dur * log p(d | s)`` in row ``d - 1``, ``-inf`` beyond ``D_s``."""
+        duration = np.zeros((longest, self.num_states))
+        if self.duration_log_prob is not None:
+            duration = _weighted(self.w_dur, self.duration_log_prob[:, :longest].T)
+        duration[np.arange(longest)[:, None] >= self.max_duration[None, :]] = -np.inf
+        return duration
 
     # ----------------------------------------------------------------- checking
     def _check_scores(self, log_scores: ArrayLike) -> Array:
@@ -327,6 +337,97 @@ class SemiMarkovCRF:
             f"every labelling is impossible: the end prior rules out every state that can end at "
             f"the last frame {scores.shape[0] - 1}"
         )
+
+
+_MAX_BLOCK_GROUPS = 8
+"""Above this many distinct duration bounds, the direct O(D * S) window is used instead."""
+
+
+class _DirectWindows:
+    """Window reduction ``(+)_{i = t-D_s+1..t} opened[i, s] (x) dur[t - i, s]``, O(D * S) a step."""
+
+    def __init__(self, semiring: Semiring, bounds: IntArray, duration: Array) -> None:
+        self.semiring, self.duration = semiring, duration
+        self.longest = duration.shape[0]
+
+    def cut(self, t: int, states: IntArray) -> None:
+        """Nothing to do: the caller cut ``opened`` itself."""
+
+    def reduce(self, t: int, opened: Array) -> tuple[Array, IntArray | None]:
+        first = max(0, t - self.longest + 1)
+        window = opened[t::-1][: t - first + 1] + self.duration[: t - first + 1]
+        value, arg = self.semiring.argsum(window, axis=0)
+        return value, (None if arg is None else t - arg)
+
+
+class _BlockedWindows:
+    """The same reduction with uniform durations, in O(S) a step (van Herk / Gil-Werman).
+
+    States are grouped by their bound ``D``; for a group, frames are cut into blocks of ``D``.
+    The window ``[t-D+1, t]`` is the suffix of the previous block from ``t-D+1`` (tabulated
+    once per block, when that block is complete) and the prefix of the current block up to
+    ``t`` (kept as a running reduction).
+    """
+
+    def __init__(self, semiring: Semiring, bounds: IntArray, num_states: int) -> None:
+        self.semiring = semiring
+        self.groups = [(int(d), np.flatnonzero(bounds == d)) for d in np.unique(bounds)]
+        self.prefix = np.full(num_states, -np.inf)
+        self.prefix_at = np.zeros(num_states, dtype=np.intp)
+        self.suffix: dict[int, tuple[Array, IntArray]] = {}
+
+    def cut(self, t: int, states: IntArray) -> None:
+        """Openings at or before ``t`` are no longer usable for ``states``."""
+        self.prefix[states] = -np.inf
+        for values, _ in self.suffix.values():
+            values[:, states] = -np.inf
+
+    def reduce(self, t: int, opened: Array) -> tuple[Array, IntArray | None]:
+        value = np.empty(opened.shape[1])
+        opening = np.empty(opened.shape[1], dtype=np.intp)
+        for bound, states in self.groups:
+            offset = t % bound
+            if offset == 0:
+                self._tabulate_previous_block(t, bound, states, opened)
+                self.prefix[states] = opened[t, states]
+                self.prefix_at[states] = t
+            else:
+                self._extend_prefix(t, states, opened)
+            head, head_at = self.prefix[states], self.prefix_at[states]
+            if offset == bound - 1 or t < bound:
+                value[states], opening[states] = head, head_at
+                continue
+            tail, tail_at = self.suffix[bound]
+            row = offset + 1  # window start t-D+1 is row offset+1 of the previous block
+            both = np.stack([tail[row, states], head])
+            combined, which = self.semiring.argsum(both, axis=0)
+            value[states] = combined
+            if which is not None:
+                opening[states] = np.where(which == 0, tail_at[row, states], head_at)
+        return value, (opening if self.semiring.records_backpointers else None)
+
+    def _extend_prefix(self, t: int, states: IntArray, opened: Array) -> None:
+        both = np.stack([self.prefix[states], opened[t, states]])
+        combined, which = self.semiring.argsum(both, axis=0)
+        self.prefix[states] = combined
+        if which is not None:
+            self.prefix_at[states] = np.where(which == 0, self.prefix_at[states], t)
+
+    def _tabulate_previous_block(self, t: int, bound: int, states: IntArray, opened: Array) -> None:
+        """Suffix reductions of the block ``[t - D, t - 1]`` (rows 0..D-1), per state."""
+        if t == 0:
+            return
+        block = opened[t - bound:t]
+        # Full-width tables (only this group's columns are filled), indexed by global state.
+        values = np.full(block.shape, -np.inf)
+        where = np.zeros(block.shape, dtype=np.intp)
+        values[-1, states], where[-1, states] = block[-1, states], t - 1
+        for row in range(bound - 2, -1, -1):
+            combined, which = self.semiring.argsum(np.stack([block[row, states], values[row + 1, states]]), axis=0)
+            values[row, states] = combined
+            if which is not None:
+                where[row, states] = np.where(which == 0, t - bound + row, where[row + 1, states])
+        self.suffix[bound] = (values, where)
 
 
 def _weighted(weight: float, values: ArrayLike) -> Array:
