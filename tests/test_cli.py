@@ -51,7 +51,7 @@ def test_missing_model_file_is_a_one_line_error(tmp_path, capsys):
 
 
 def test_console_entry_point_is_installed():
-    result = subprocess.run([sys.executable, "-m", "factorasm.cli", "--help"], capture_output=True, text=True)
+    result = subprocess.run([sys.executable, "-m", "factorasm.cli", "--help"], capture_output=True, text=True, check=False)
     assert result.returncode == 0 and "demo" in result.stdout and "bench" in result.stdout
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -500,7 +501,7 @@ def test_duplo_label_engages_every_covered_stud(tmp_path: Path) -> None:
 def test_rows_for_action_replays_the_chair_build(tmp_path: Path) -> None:
     states = state_sequence(read_labels(write_csv(tmp_path, *CHAIR_BUILD), CHAIR), CHAIR)
     rows = []
-    for k, (before, after) in enumerate(zip(states, states[1:])):
+    for k, (before, after) in enumerate(itertools.pairwise(states)):
         rows += rows_for_action(after - before, float(k), k + 0.5)
     assert {(r.start, r.end) for r in rows} == {(float(k), k + 0.5) for k in range(6)}
     assert all(r.action == "connect" for r in rows)

@@ -12,6 +12,7 @@ from scipy.special import logsumexp
 
 from factorasm.errors import SegmentalInputError
 from factorasm.segmental import Segment, SemiMarkovCRF, Transitions, labels_to_segments, segments_to_labels
+from factorasm.segmental.semiring import MaxSemiring
 
 
 def all_labellings(crf: SemiMarkovCRF, num_frames: int):
@@ -20,7 +21,7 @@ def all_labellings(crf: SemiMarkovCRF, num_frames: int):
         starts = [0] + [i + 1 for i, cut in enumerate(cuts) if cut]
         ends = [i for i, cut in enumerate(cuts) if cut] + [num_frames - 1]
         for states in itertools.product(range(crf.num_states), repeat=len(starts)):
-            if any(a == b for a, b in zip(states, states[1:])):
+            if any(a == b for a, b in itertools.pairwise(states)):
                 continue
             yield [Segment(s, b, e) for s, b, e in zip(states, starts, ends)]
 
@@ -29,7 +30,7 @@ def all_labellings(crf: SemiMarkovCRF, num_frames: int):
 def problems(draw):
     """A random CRF (dense or sparse, some -inf entries, durations or not) and scores."""
     num_states = draw(st.integers(1, 3))
-    num_frames = draw(st.integers(1, 7))
+    num_frames = draw(st.integers(1, 8))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     weights = rng.normal(size=(num_states, num_states))
     weights[rng.random(weights.shape) < 0.25] = -np.inf
@@ -64,7 +65,7 @@ def test_decode_log_partition_and_marginals_equal_enumeration(problem):
     assert crf.log_partition(scores) == pytest.approx(log_z, abs=1e-9)
     best = crf.decode_segments(scores)
     assert crf.score(scores, best) == pytest.approx(values.max(), abs=1e-9)
-    assert crf.forward(scores, __import__("factorasm.segmental.semiring", fromlist=["MaxSemiring"]).MaxSemiring).total == pytest.approx(values.max(), abs=1e-9)
+    assert crf.forward(crf.check_scores(scores, None), MaxSemiring).total[0] == pytest.approx(values.max(), abs=1e-9)
     frames = np.zeros(scores.shape)
     starts = np.zeros(scores.shape)
     ends = np.zeros(scores.shape)
@@ -81,6 +82,73 @@ def test_decode_log_partition_and_marginals_equal_enumeration(problem):
     assert marginals.log_partition == pytest.approx(log_z, abs=1e-9)
 
 
+@given(problems())
+def test_segment_and_pair_posteriors_and_expected_terms_equal_enumeration(problem):
+    crf, scores = problem
+    labellings = list(all_labellings(crf, scores.shape[0]))
+    values = np.array([crf.score(scores, segments) for segments in labellings])
+    if not np.isfinite(values).any():
+        with pytest.raises(SegmentalInputError, match="impossible"):
+            crf.posterior(scores)
+        return
+    probabilities = np.exp(values - logsumexp(values))
+    edges = list(zip(crf.transitions.src.tolist(), crf.transitions.dst.tolist()))
+    segment_p: dict[Segment, float] = {}
+    counts = np.zeros(len(edges))
+    expected = np.zeros(3)
+    for segments, p in zip(labellings, probabilities):
+        if p == 0:
+            continue
+        for segment in segments:
+            segment_p[segment] = segment_p.get(segment, 0.0) + p
+        for a, b in itertools.pairwise(segments):
+            counts[edges.index((a.state, b.state))] += p
+        expected += p * np.array(unweighted_terms(crf, scores, segments))
+    posterior = crf.posterior(scores)
+    every = [Segment(s, b, e) for s in range(crf.num_states) for b in range(scores.shape[0])
+             for e in range(b, scores.shape[0])]
+    truth = np.array([segment_p.get(segment, 0.0) for segment in every])
+    np.testing.assert_allclose(posterior.segment_probability(every), truth, atol=1e-9)
+    np.testing.assert_allclose(posterior.transition_counts()[0], counts, atol=1e-9)
+    np.testing.assert_allclose(posterior.expected_terms()[0], expected, atol=1e-8)
+
+
+def unweighted_terms(crf: SemiMarkovCRF, scores, segments) -> tuple[float, float, float]:
+    """(observation, sequence, duration) sums of one labelling, before the weights."""
+    dense = crf.transitions.to_dense()
+    observation = sum(scores[b:e + 1, s].sum() for s, b, e in segments)
+    sequence = crf.start[segments[0].state] + crf.end[segments[-1].state] + sum(
+        dense[a.state, b.state] for a, b in itertools.pairwise(segments))
+    duration = 0.0 if crf.duration_log_prob is None else sum(
+        crf.duration_log_prob[s, e - b] for s, b, e in segments)
+    return observation, sequence, duration
+
+
+@given(st.lists(problems(), min_size=1, max_size=4), st.booleans())
+def test_a_padded_batch_gives_each_sequence_its_own_results(problem_list, garbage_padding):
+    """Problems with one model (the first) and several lengths, padded to the longest."""
+    crf = problem_list[0][0]
+    sequences = [scores[:, :1].repeat(crf.num_states, axis=1) if scores.shape[1] < crf.num_states
+                 else scores[:, :crf.num_states] for _, scores in problem_list]
+    lengths = np.array([len(x) for x in sequences])
+    batch = np.full((len(sequences), lengths.max(), crf.num_states), np.nan if garbage_padding else 0.0)
+    for item, scores in enumerate(sequences):
+        batch[item, :len(scores)] = scores
+    singles = [crf.log_partition(scores) for scores in sequences]
+    np.testing.assert_allclose(crf.log_partition(batch, lengths), singles, atol=1e-9)
+    if not np.isfinite(singles).all():
+        with pytest.raises(SegmentalInputError, match="sequence"):
+            crf.decode(batch, lengths)
+        return
+    decoded = crf.decode_segments(batch, lengths)
+    for scores, path in zip(sequences, decoded):
+        assert crf.score(scores, path) == pytest.approx(crf.score(scores, crf.decode_segments(scores)), abs=1e-9)
+    marginals = crf.marginals(batch, lengths)
+    for item, scores in enumerate(sequences):
+        np.testing.assert_allclose(marginals.frames[item, :len(scores)], crf.marginals(scores).frames, atol=1e-9)
+        assert not marginals.frames[item, len(scores):].any()
+
+
 @given(problems(), st.data())
 def test_known_segments_mode_equals_enumeration(problem, data):
     crf, scores = problem
@@ -91,7 +159,7 @@ def test_known_segments_mode_equals_enumeration(problem, data):
     boundaries = list(zip(starts, ends))
     candidates = []
     for states in itertools.product(range(crf.num_states), repeat=len(boundaries)):
-        if all(a != b for a, b in zip(states, states[1:])):
+        if all(a != b for a, b in itertools.pairwise(states)):
             segments = [Segment(s, b, e) for s, (b, e) in zip(states, boundaries)]
             candidates.append((crf.score(scores, segments), states))
     best = max((c for c in candidates), default=(-np.inf, None), key=lambda c: c[0])

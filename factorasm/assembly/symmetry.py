@@ -274,7 +274,6 @@ def _consistent(
 ) -> bool:
     """Every joint between ``part`` and an already-mapped part maps onto a joint of ``t``."""
     for joint in s.neighbours[part]:
-        if joint.other(part) in part_map:
-            if map_joint(s.model, joint, part_map, elements) not in t.joints:
-                return False
+        if joint.other(part) in part_map and map_joint(s.model, joint, part_map, elements) not in t.joints:
+            return False
     return True

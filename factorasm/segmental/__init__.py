@@ -1,13 +1,14 @@
 """The semi-Markov layer: exact segmental inference over (T, S) log-score arrays."""
 
-from factorasm.segmental.semimarkov import (
-    Marginals,
-    Segment,
-    SemiMarkovCRF,
-    fit_crf,
-    labels_to_segments,
-    segments_to_labels,
-)
+from factorasm.segmental.durations import FAMILIES as DURATION_FAMILIES
+from factorasm.segmental.durations import fit_duration_log_prob
+from factorasm.segmental.fitting import fit_crf
+from factorasm.segmental.posterior import Posterior
+from factorasm.segmental.segments import Segment, labels_to_segments, segments_to_labels
+from factorasm.segmental.semimarkov import Marginals, SemiMarkovCRF
 from factorasm.segmental.transitions import Transitions
 
-__all__ = ["Marginals", "Segment", "SemiMarkovCRF", "Transitions", "fit_crf", "labels_to_segments", "segments_to_labels"]
+__all__ = [
+    "DURATION_FAMILIES", "Marginals", "Posterior", "Segment", "SemiMarkovCRF", "Transitions", "fit_crf",
+    "fit_duration_log_prob", "labels_to_segments", "segments_to_labels",
+]

@@ -14,14 +14,18 @@ written once and run in the log semiring (log-partition) or the max semiring (Vi
     enter[t, s]  = (+)_{s'} end[t-1, s'] (x) w_seq A[s', s]     (enter[0] = w_seq pi_start)
     log Z        = (+)_s end[T-1, s] (x) w_seq pi_end[s]
 
-Time O(T * D * S + T * E) for E allowed transitions; memory O(T * S) (the two tables, plus
-back-pointers for Viterbi) and O(D * S) per step: never a T x D x S array. The backward tables
-are the forward ones of the time-reversed problem (transposed transitions, start and end
-swapped), which gives exact segment start/end and frame marginals in O(T * S) more.
+Time O(T * S + T * E) with uniform durations (van Herk windows, see ``windows``), O(T * D * S
++ T * E) with a duration table, for E allowed transitions; memory O(T * S): the tables above,
+never a T x D x S array and no back-pointer tables (the Viterbi path is recovered by
+recomputing the arg-max of the cells on the path, O(M * (D + S)) for M segments). A batch of B
+sequences of different lengths runs through the same Python loop, one (B, S) row a step. The
+backward tables are the forward ones of the time-reversed problem (transposed transitions,
+start and end swapped), which gives the exact posteriors in :mod:`factorasm.segmental.posterior`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -30,37 +34,41 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from factorasm.errors import SegmentalInputError
+from factorasm.segmental.segments import Segment, segments_to_labels
 from factorasm.segmental.semiring import Array, LogSemiring, MaxSemiring, Semiring
 from factorasm.segmental.transitions import Transitions
+from factorasm.segmental.windows import MAX_BLOCK_GROUPS, BlockedWindows, DirectWindows
 
 IntArray = NDArray[np.intp]
 
 
-class Segment(NamedTuple):
-    """A segment of frames ``start..end`` (inclusive) in ``state``."""
+class Batch(NamedTuple):
+    """Validated scores: ``scores`` (B, T, S) with padding set to 0, ``lengths`` (B,), and
+    whether the caller passed a batch (else results are unwrapped to one sequence)."""
 
-    state: int
-    start: int
-    end: int
+    scores: Array
+    lengths: IntArray
+    batched: bool
 
 
 class ForwardTables(NamedTuple):
-    """The forward recursion's tables (see the module docstring), all (T, S) unless noted.
+    """The forward recursion's tables (see the module docstring), all (B, T, S) unless noted.
 
-    ``enter[t, s]``: paths whose segment in ``s`` starts at frame ``t``; ``end[t, s]``: paths
-    whose segment in ``s`` ends at frame ``t``; ``total``: log Z (or the Viterbi score);
-    ``best_duration`` / ``best_previous``: max-semiring back-pointers (else ``None``).
+    ``enter[b, t, s]``: paths whose segment in ``s`` starts at frame ``t``; ``end[b, t, s]``:
+    paths whose segment in ``s`` ends at ``t``; ``total`` (B,): log Z (or the Viterbi score);
+    ``cumulative`` (B, T+1, S): C above; ``impossible``: where scores are ``-inf`` (or None).
     """
 
     enter: Array
     end: Array
-    total: float
-    best_duration: IntArray | None
-    best_previous: IntArray | None
+    total: Array
+    cumulative: Array
+    impossible: NDArray[np.bool_] | None
 
 
 class Marginals(NamedTuple):
-    """Posterior marginals under the CRF.
+    """Posterior marginals under the CRF, (T, S) for one sequence, (B, T, S) for a batch
+    (zero past each length).
 
     ``frames[t, s]``: P(frame t is in state s), rows sum to 1; ``starts[t, s]`` /
     ``ends[t, s]``: P(a segment of state s starts / ends at frame t); ``log_partition``: log Z.
@@ -69,7 +77,7 @@ class Marginals(NamedTuple):
     frames: Array
     starts: Array
     ends: Array
-    log_partition: float
+    log_partition: float | Array
 
 
 @dataclass
@@ -86,9 +94,13 @@ class SemiMarkovCRF:
         Longest segment per state, ``D_s >= 1`` (frames).
     duration_log_prob : (S, D) array or None
         ``log p(d | s)`` for ``d = 1..D`` (column ``d - 1``); ``None`` is uniform (0) up to ``D_s``.
+        :mod:`factorasm.segmental.durations` builds histogram and parametric tables.
     w_obs, w_seq, w_dur : float
         Weights of the observation scores, of the sequence terms (transitions and priors), and of
         the duration term (the paper's W_obs and W_seq; ``w_dur`` extends it).
+
+    Every inference method takes one (T, S) array, or a (B, T, S) batch with ``lengths`` (B,)
+    (default: all T); batch results are per sequence.
     """
 
     transitions: Transitions
@@ -131,13 +143,16 @@ class SemiMarkovCRF:
             if not np.isfinite(value) or value < 0:
                 raise SegmentalInputError(f"{name} must be finite and >= 0, got {value}")
             setattr(self, name, value)
+        self._scaled_transitions = self.transitions.scaled(self.w_seq)
 
     @classmethod
     def fit(
         cls, label_sequences: Sequence[ArrayLike], num_states: int,
         max_duration: int | ArrayLike | None = None, **options: object,
     ) -> SemiMarkovCRF:
-        """Estimate a CRF from labelled frame sequences; see :func:`fit_crf` for the options."""
+        """Estimate a CRF from labelled frame sequences; see :func:`~factorasm.segmental.fitting.fit_crf`."""
+        from factorasm.segmental.fitting import fit_crf
+
         return fit_crf(label_sequences, num_states, max_duration, **options)
 
     @property
@@ -145,35 +160,50 @@ class SemiMarkovCRF:
         """S."""
         return self.transitions.num_states
 
+    @property
+    def weights(self) -> tuple[float, float, float]:
+        """``(w_obs, w_seq, w_dur)``."""
+        return self.w_obs, self.w_seq, self.w_dur
+
+    def with_weights(self, w_obs: float | None = None, w_seq: float | None = None,
+                     w_dur: float | None = None) -> SemiMarkovCRF:
+        """A copy with some weights replaced."""
+        given = {"w_obs": w_obs, "w_seq": w_seq, "w_dur": w_dur}
+        return dataclasses.replace(self, **{k: v for k, v in given.items() if v is not None})
+
+    @property
+    def scaled_transitions(self) -> Transitions:
+        """``w_seq * log A``."""
+        return self._scaled_transitions
+
     # ---------------------------------------------------------------- inference
-    def log_partition(self, log_scores: ArrayLike) -> float:
-        """log Z for a (T, S) array of per-frame log-scores (``-inf`` if no labelling is possible)."""
-        return self.forward(log_scores, LogSemiring).total
+    def log_partition(self, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> float | Array:
+        """log Z (``-inf`` if no labelling is possible); (B,) for a batch."""
+        batch = self.check_scores(log_scores, lengths)
+        total = self.forward(batch, LogSemiring).total
+        return total if batch.batched else float(total[0])
 
-    def decode_segments(self, log_scores: ArrayLike) -> list[Segment]:
-        """The highest-scoring segmentation (Viterbi), as segments in time order."""
-        scores = self._check_scores(log_scores)
-        tables = self.forward(scores, MaxSemiring)
-        self._check_alive(tables, scores)
-        segments = []
-        state = int(np.argmax(tables.end[-1] + _weighted(self.w_seq, self.end)))
-        t = scores.shape[0] - 1
-        while t >= 0:
-            duration = int(tables.best_duration[t, state])
-            first = t - duration + 1
-            segments.append(Segment(state, first, t))
-            state = int(tables.best_previous[first, state])
-            t = first - 1
-        return segments[::-1]
+    def decode_segments(self, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> list[Segment] | list[list[Segment]]:
+        """The highest-scoring segmentation (Viterbi), as segments in time order (one list per
+        sequence for a batch)."""
+        batch = self.check_scores(log_scores, lengths)
+        tables = self.forward(batch, MaxSemiring)
+        self.check_alive(tables, batch)
+        paths = [self._backtrack(tables, item, int(length)) for item, length in enumerate(batch.lengths)]
+        return paths if batch.batched else paths[0]
 
-    def decode(self, log_scores: ArrayLike) -> IntArray:
-        """(T,) Viterbi frame labels for a (T, S) array of log-scores."""
-        segments = self.decode_segments(log_scores)
-        return segments_to_labels(segments)
+    def decode(self, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> IntArray | list[IntArray]:
+        """(T,) Viterbi frame labels for a (T, S) array (a list of (T_b,) arrays for a batch)."""
+        paths = self.decode_segments(log_scores, lengths)
+        if np.asarray(log_scores).ndim == 3:
+            return [segments_to_labels(path) for path in paths]
+        return segments_to_labels(paths)
 
     def score(self, log_scores: ArrayLike, segments: Sequence[Segment]) -> float:
-        """The score of one given segmentation (``-inf`` if the model forbids it)."""
-        scores = self._check_scores(log_scores)
+        """The score of one given segmentation of a (T, S) array (``-inf`` if the model forbids it)."""
+        scores = self.check_scores(log_scores, None).scores[0]
+        if segments[0].start != 0 or segments[-1].end != scores.shape[0] - 1:
+            raise SegmentalInputError(f"segments must cover frames 0..{scores.shape[0] - 1}")
         total = 0.0
         dense = self.transitions.to_dense()
         for m, (state, first, last) in enumerate(segments):
@@ -186,30 +216,22 @@ class SemiMarkovCRF:
             total += _weighted(self.w_seq, self.start[state] if m == 0 else dense[segments[m - 1].state, state])
         return float(total + _weighted(self.w_seq, self.end)[segments[-1].state])
 
-    def marginals(self, log_scores: ArrayLike) -> Marginals:
+    def posterior(self, log_scores: ArrayLike, lengths: ArrayLike | None = None):  # -> Posterior
+        """Forward and backward tables, from which every exact posterior quantity follows
+        (see :class:`~factorasm.segmental.posterior.Posterior`)."""
+        from factorasm.segmental.posterior import Posterior
+
+        return Posterior(self, self.check_scores(log_scores, lengths))
+
+    def marginals(self, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> Marginals:
         """Exact posterior marginals of frames and of segment starts and ends."""
-        scores = self._check_scores(log_scores)
-        forward = self.forward(scores, LogSemiring)
-        self._check_alive(forward, scores)
-        backward = self.reversed().forward(scores[::-1], LogSemiring)
-        log_z = forward.total
-        # backward.end[T-1-t, s]: paths from a segment of s *starting* at t to the end, and
-        # backward.enter[T-1-t, s]: everything after a segment of s that ends at t.
-        with np.errstate(invalid="ignore"):
-            starts = np.exp(forward.enter + backward.end[::-1] - log_z)
-            ends = np.exp(forward.end + backward.enter[::-1] - log_z)
-        starts = np.nan_to_num(starts, nan=0.0)
-        ends = np.nan_to_num(ends, nan=0.0)
-        frames = np.cumsum(starts, axis=0) - np.vstack([np.zeros(self.num_states), np.cumsum(ends, axis=0)[:-1]])
-        return Marginals(frames, starts, ends, log_z)
+        posterior = self.posterior(log_scores, lengths)
+        return posterior.marginals()
 
     def reversed(self) -> SemiMarkovCRF:
         """The same model read backwards in time: transposed transitions, start and end swapped."""
-        t = self.transitions
         return SemiMarkovCRF(
-            Transitions.sparse(t.num_states, t.dst, t.src, t.weight) if t.is_sparse
-            else Transitions.dense(t.to_dense().T),
-            self.end, self.start, self.max_duration, self.duration_log_prob,
+            self.transitions.transposed(), self.end, self.start, self.max_duration, self.duration_log_prob,
             self.w_obs, self.w_seq, self.w_dur,
         )
 
@@ -220,10 +242,10 @@ class SemiMarkovCRF:
         ``boundaries`` are consecutive inclusive ``(start, end)`` frame ranges covering
         ``0..T-1``. Viterbi over segments, O(M * E): consecutive segments must differ in state.
         """
-        scores = self._check_scores(log_scores)
+        scores = self.check_scores(log_scores, None).scores[0]
         first = [b for b, _ in boundaries]
         last = [e for _, e in boundaries]
-        if first[0] != 0 or last[-1] != scores.shape[0] - 1 or any(
+        if not boundaries or first[0] != 0 or last[-1] != scores.shape[0] - 1 or any(
             b != e + 1 for e, b in zip(last, first[1:])
         ) or any(e < b for b, e in boundaries):
             raise SegmentalInputError(
@@ -237,70 +259,57 @@ class SemiMarkovCRF:
             durations = np.full(segment_scores.shape, -np.inf)
             durations[allowed] = self.duration_log_prob[:, lengths[allowed] - 1].T
             segment_scores = segment_scores + _weighted(self.w_dur, durations)
-        transitions = self.transitions.scaled(self.w_seq)
-        value = _weighted(self.w_seq, self.start) + segment_scores[0]
-        previous = np.full(segment_scores.shape, -1, dtype=np.intp)
+        values = np.empty_like(segment_scores)
+        values[0] = _weighted(self.w_seq, self.start) + segment_scores[0]
         for m in range(1, len(boundaries)):
-            value, previous[m] = transitions.step(MaxSemiring, value)
-            value = value + segment_scores[m]
-        value = value + _weighted(self.w_seq, self.end)
-        if not np.isfinite(value).any():
+            values[m] = self._scaled_transitions.step(MaxSemiring, values[m - 1][None])[0] + segment_scores[m]
+        final = values[-1] + _weighted(self.w_seq, self.end)
+        if not np.isfinite(final).any():
             raise SegmentalInputError("no state sequence is possible for these segments")
         states = np.empty(len(boundaries), dtype=np.intp)
-        states[-1] = int(np.argmax(value))
+        states[-1] = int(np.argmax(final))
         for m in range(len(boundaries) - 1, 0, -1):
-            states[m - 1] = previous[m, states[m]]
+            states[m - 1] = self._scaled_transitions.best_predecessor(values[m - 1], int(states[m]))
         return states
 
     # ------------------------------------------------------------ the recursion
-    def forward(self, log_scores: ArrayLike, semiring: Semiring) -> ForwardTables:
-        """Run the forward recursion in ``semiring`` (see the module docstring).
-
-        With no duration distribution, the window reduction over the last ``D_s`` segment
-        openings uses the van Herk / Gil-Werman block decomposition (van Herk, Pattern Recognit.
-        Lett. 1992): a window of length D is the suffix of one block of D frames plus the prefix
-        of the next, so each step costs O(S), not O(D * S). It needs only associativity, so it
-        serves the log semiring as well as the max one.
-        """
-        scores = self._check_scores(log_scores)
-        num_frames, num_states = scores.shape
+    def forward(self, batch: Batch, semiring: Semiring) -> ForwardTables:
+        """Run the forward recursion in ``semiring`` over a checked batch (module docstring)."""
+        scores, lengths = batch.scores, batch.lengths
+        size, num_frames, num_states = scores.shape
         longest = int(self.max_duration.max())
         # Frames scored -inf are kept out of the cumulative sums (-inf - -inf is NaN); instead a
         # segment may not reach back past them: their openings are cut off once passed.
         impossible = np.isneginf(scores)
-        cumulative = np.vstack([np.zeros(num_states), np.cumsum(np.where(impossible, 0.0, self.w_obs * scores), axis=0)])
-        transitions = self.transitions.scaled(self.w_seq)
-        enter = np.full((num_frames, num_states), -np.inf)
-        end = np.full((num_frames, num_states), -np.inf)
-        keep = semiring.records_backpointers
-        best_duration = np.zeros((num_frames, num_states), dtype=np.intp) if keep else None
-        best_previous = np.full((num_frames, num_states), -1, dtype=np.intp) if keep else None
-        enter[0] = _weighted(self.w_seq, self.start)
-        # opened[i, s] = enter[i, s] - C[i, s]: a segment opened at i, minus the sums before it.
-        opened = enter - cumulative[:-1]
+        any_impossible = impossible.any(axis=(0, 2))
+        cumulative = np.zeros((size, num_frames + 1, num_states))
+        np.cumsum(np.where(impossible, 0.0, self.w_obs * scores), axis=1, out=cumulative[:, 1:])
+        enter = np.full(scores.shape, -np.inf)
+        end = np.full(scores.shape, -np.inf)
+        opened = np.full(scores.shape, -np.inf)
+        enter[:, 0] = _weighted(self.w_seq, self.start)
         window = (
-            _BlockedWindows(semiring, self.max_duration, num_states)
-            if self.duration_log_prob is None and len(np.unique(self.max_duration)) <= _MAX_BLOCK_GROUPS
-            else _DirectWindows(semiring, self.max_duration, self._duration_table(longest))
+            BlockedWindows(semiring, opened, self.max_duration)
+            if self.duration_log_prob is None and len(np.unique(self.max_duration)) <= MAX_BLOCK_GROUPS
+            else DirectWindows(semiring, opened, self.duration_table(longest))
         )
+        step = self._scaled_transitions.step
         for t in range(num_frames):
-            if impossible[t].any():
-                cut = np.flatnonzero(impossible[t])
-                opened[max(0, t - longest + 1):t + 1, cut] = -np.inf
-                window.cut(t, cut)
-            value, opening = window.reduce(t, opened)
-            end[t] = value + cumulative[t + 1]
-            if keep:
-                best_duration[t] = t - opening + 1
+            np.subtract(enter[:, t], cumulative[:, t], out=opened[:, t])
+            window.push(t)
+            if any_impossible[t]:
+                mask = impossible[:, t]
+                recent = opened[:, max(0, t - longest + 1):t + 1]
+                recent[np.broadcast_to(mask[:, None, :], recent.shape)] = -np.inf
+                window.cut(mask)
+            np.add(window.reduce(t), cumulative[:, t + 1], out=end[:, t])
             if t + 1 < num_frames:
-                enter[t + 1], previous = transitions.step(semiring, end[t])
-                opened[t + 1] = enter[t + 1] - cumulative[t + 1]
-                if keep:
-                    best_previous[t + 1] = previous
-        total = float(semiring.sum(end[-1] + _weighted(self.w_seq, self.end), axis=0))
-        return ForwardTables(enter, end, total, best_duration, best_previous)
+                enter[:, t + 1] = step(semiring, end[:, t])
+        last = end[np.arange(size), lengths - 1]
+        total = semiring.sum(last + _weighted(self.w_seq, self.end)[None], axis=1)
+        return ForwardTables(enter, end, total, cumulative, impossible if any_impossible.any() else None)
 
-    def _duration_table(self, longest: int) -> Array:
+    def duration_table(self, longest: int) -> Array:
         """(D, S): ``w_dur * log p(d | s)`` in row ``d - 1``, ``-inf`` beyond ``D_s``."""
         duration = np.zeros((longest, self.num_states))
         if self.duration_log_prob is not None:
@@ -308,126 +317,87 @@ class SemiMarkovCRF:
         duration[np.arange(longest)[:, None] >= self.max_duration[None, :]] = -np.inf
         return duration
 
+    def segment_values(self, tables: ForwardTables, item: int, state: int, end_frame: int) -> tuple[IntArray, Array]:
+        """Every segment of ``state`` ending at ``end_frame`` in sequence ``item``: its first
+        frames ``i`` (for durations 1, 2, ...) and ``enter[i] (x) obs(i..end) (x) dur``, ``-inf``
+        where the segment would cover an impossible frame."""
+        bound = min(int(self.max_duration[state]), end_frame + 1)
+        firsts = np.arange(end_frame, end_frame - bound, -1)
+        cumulative = tables.cumulative[item, :, state]
+        values = tables.enter[item, firsts, state] - cumulative[firsts] + cumulative[end_frame + 1]
+        if self.duration_log_prob is not None:
+            values = values + _weighted(self.w_dur, self.duration_log_prob[state, :bound])
+        if tables.impossible is not None:
+            blocked = np.flatnonzero(tables.impossible[item, firsts[-1]:end_frame + 1, state])
+            if blocked.size:
+                values[firsts <= firsts[-1] + blocked[-1]] = -np.inf
+        return firsts, values
+
+    def _backtrack(self, tables: ForwardTables, item: int, length: int) -> list[Segment]:
+        """Recover the Viterbi path by recomputing the arg-max at each cell on it."""
+        state = int(np.argmax(tables.end[item, length - 1] + _weighted(self.w_seq, self.end)))
+        segments = []
+        t = length - 1
+        while t >= 0:
+            firsts, values = self.segment_values(tables, item, state, t)
+            first = int(firsts[np.argmax(values)])
+            segments.append(Segment(state, first, t))
+            if first:
+                state = self._scaled_transitions.best_predecessor(tables.end[item, first - 1], state)
+            t = first - 1
+        return segments[::-1]
+
     # ----------------------------------------------------------------- checking
-    def _check_scores(self, log_scores: ArrayLike) -> Array:
+    def check_scores(self, log_scores: ArrayLike, lengths: ArrayLike | None) -> Batch:
+        """Validate a (T, S) array or a (B, T, S) batch with optional (B,) ``lengths``."""
         scores = np.asarray(log_scores, dtype=np.float64)
-        if scores.ndim != 2 or scores.shape[1] != self.num_states or scores.shape[0] == 0:
+        batched = scores.ndim == 3
+        if scores.ndim not in (2, 3) or scores.shape[-1] != self.num_states or 0 in scores.shape or (
+            lengths is not None and not batched
+        ):
             raise SegmentalInputError(
-                f"log_scores must be a (T, S={self.num_states}) array with T >= 1, got shape {scores.shape}"
+                f"log_scores must be a (T, S={self.num_states}) array with T >= 1, or a (B, T, S) batch "
+                f"(lengths only with a batch), got shape {scores.shape}"
             )
-        if np.isnan(scores).any():
-            t, s = np.argwhere(np.isnan(scores))[0]
-            raise SegmentalInputError(f"log_scores[{t}, {s}] is NaN")
-        if np.isposinf(scores).any():
-            t, s = np.argwhere(np.isposinf(scores))[0]
-            raise SegmentalInputError(f"log_scores[{t}, {s}] is +inf")
-        return scores
+        if not batched:
+            scores = scores[None]
+        size, num_frames, _ = scores.shape
+        if lengths is None:
+            counts = np.full(size, num_frames, dtype=np.intp)
+        else:
+            counts = np.asarray(lengths)
+            if counts.shape != (size,) or not np.issubdtype(counts.dtype, np.integer) or (
+                (counts < 1) | (counts > num_frames)
+            ).any():
+                raise SegmentalInputError(
+                    f"lengths must be ({size},) integers in 1..{num_frames}, got {counts.tolist()}"
+                )
+            counts = counts.astype(np.intp)
+        padding = np.arange(num_frames)[None, :] >= counts[:, None]
+        if padding.any():
+            scores = np.where(padding[:, :, None], 0.0, scores)
+        for bad, name in ((np.isnan(scores), "NaN"), (np.isposinf(scores), "+inf")):
+            if bad.any():
+                b, t, s = np.argwhere(bad)[0]
+                where = f"[{b}, {t}, {s}]" if batched else f"[{t}, {s}]"
+                raise SegmentalInputError(f"log_scores{where} is {name}")
+        return Batch(scores, counts, batched)
 
-    def _check_alive(self, tables: ForwardTables, scores: Array) -> None:
+    def check_alive(self, tables: ForwardTables, batch: Batch) -> None:
         """Raise when no labelling has finite score, naming the first frame where all paths die."""
-        if np.isfinite(tables.total):
-            return
-        dead = np.flatnonzero(~np.isfinite(tables.end).any(axis=1))
-        if dead.size:
+        for item in np.flatnonzero(~np.isfinite(tables.total)):
+            length = int(batch.lengths[item])
+            which = f"sequence {item}: " if batch.batched else ""
+            dead = np.flatnonzero(~np.isfinite(tables.end[item, :length]).any(axis=1))
+            if dead.size:
+                raise SegmentalInputError(
+                    f"{which}every labelling is impossible: no segment can end at frame {dead[0]} (all "
+                    f"paths die there; check the scores, transitions, start prior and max_duration)"
+                )
             raise SegmentalInputError(
-                f"every labelling is impossible: no segment can end at frame {dead[0]} (all paths "
-                f"die there; check the scores, transitions, start prior and max_duration)"
+                f"{which}every labelling is impossible: the end prior rules out every state that can "
+                f"end at the last frame {length - 1}"
             )
-        raise SegmentalInputError(
-            f"every labelling is impossible: the end prior rules out every state that can end at "
-            f"the last frame {scores.shape[0] - 1}"
-        )
-
-
-_MAX_BLOCK_GROUPS = 8
-"""Above this many distinct duration bounds, the direct O(D * S) window is used instead."""
-
-
-class _DirectWindows:
-    """Window reduction ``(+)_{i = t-D_s+1..t} opened[i, s] (x) dur[t - i, s]``, O(D * S) a step."""
-
-    def __init__(self, semiring: Semiring, bounds: IntArray, duration: Array) -> None:
-        self.semiring, self.duration = semiring, duration
-        self.longest = duration.shape[0]
-
-    def cut(self, t: int, states: IntArray) -> None:
-        """Nothing to do: the caller cut ``opened`` itself."""
-
-    def reduce(self, t: int, opened: Array) -> tuple[Array, IntArray | None]:
-        first = max(0, t - self.longest + 1)
-        window = opened[t::-1][: t - first + 1] + self.duration[: t - first + 1]
-        value, arg = self.semiring.argsum(window, axis=0)
-        return value, (None if arg is None else t - arg)
-
-
-class _BlockedWindows:
-    """The same reduction with uniform durations, in O(S) a step (van Herk / Gil-Werman).
-
-    States are grouped by their bound ``D``; for a group, frames are cut into blocks of ``D``.
-    The window ``[t-D+1, t]`` is the suffix of the previous block from ``t-D+1`` (tabulated
-    once per block, when that block is complete) and the prefix of the current block up to
-    ``t`` (kept as a running reduction).
-    """
-
-    def __init__(self, semiring: Semiring, bounds: IntArray, num_states: int) -> None:
-        self.semiring = semiring
-        self.groups = [(int(d), np.flatnonzero(bounds == d)) for d in np.unique(bounds)]
-        self.prefix = np.full(num_states, -np.inf)
-        self.prefix_at = np.zeros(num_states, dtype=np.intp)
-        self.suffix: dict[int, tuple[Array, IntArray]] = {}
-
-    def cut(self, t: int, states: IntArray) -> None:
-        """Openings at or before ``t`` are no longer usable for ``states``."""
-        self.prefix[states] = -np.inf
-        for values, _ in self.suffix.values():
-            values[:, states] = -np.inf
-
-    def reduce(self, t: int, opened: Array) -> tuple[Array, IntArray | None]:
-        value = np.empty(opened.shape[1])
-        opening = np.empty(opened.shape[1], dtype=np.intp)
-        for bound, states in self.groups:
-            offset = t % bound
-            if offset == 0:
-                self._tabulate_previous_block(t, bound, states, opened)
-                self.prefix[states] = opened[t, states]
-                self.prefix_at[states] = t
-            else:
-                self._extend_prefix(t, states, opened)
-            head, head_at = self.prefix[states], self.prefix_at[states]
-            if offset == bound - 1 or t < bound:
-                value[states], opening[states] = head, head_at
-                continue
-            tail, tail_at = self.suffix[bound]
-            row = offset + 1  # window start t-D+1 is row offset+1 of the previous block
-            both = np.stack([tail[row, states], head])
-            combined, which = self.semiring.argsum(both, axis=0)
-            value[states] = combined
-            if which is not None:
-                opening[states] = np.where(which == 0, tail_at[row, states], head_at)
-        return value, (opening if self.semiring.records_backpointers else None)
-
-    def _extend_prefix(self, t: int, states: IntArray, opened: Array) -> None:
-        both = np.stack([self.prefix[states], opened[t, states]])
-        combined, which = self.semiring.argsum(both, axis=0)
-        self.prefix[states] = combined
-        if which is not None:
-            self.prefix_at[states] = np.where(which == 0, self.prefix_at[states], t)
-
-    def _tabulate_previous_block(self, t: int, bound: int, states: IntArray, opened: Array) -> None:
-        """Suffix reductions of the block ``[t - D, t - 1]`` (rows 0..D-1), per state."""
-        if t == 0:
-            return
-        block = opened[t - bound:t]
-        # Full-width tables (only this group's columns are filled), indexed by global state.
-        values = np.full(block.shape, -np.inf)
-        where = np.zeros(block.shape, dtype=np.intp)
-        values[-1, states], where[-1, states] = block[-1, states], t - 1
-        for row in range(bound - 2, -1, -1):
-            combined, which = self.semiring.argsum(np.stack([block[row, states], values[row + 1, states]]), axis=0)
-            values[row, states] = combined
-            if which is not None:
-                where[row, states] = np.where(which == 0, t - bound + row, where[row + 1, states])
-        self.suffix[bound] = (values, where)
 
 
 def _weighted(weight: float, values: ArrayLike) -> Array:
@@ -443,89 +413,3 @@ def _vector(values: ArrayLike, size: int, name: str) -> Array:
     if np.isnan(vector).any() or np.isposinf(vector).any():
         raise SegmentalInputError(f"{name} contains NaN or +inf")
     return vector
-
-
-def segments_to_labels(segments: Sequence[Segment]) -> IntArray:
-    """(T,) frame labels of contiguous segments covering 0..T-1."""
-    labels = np.empty(segments[-1].end + 1, dtype=np.intp)
-    for state, first, last in segments:
-        labels[first:last + 1] = state
-    return labels
-
-
-def labels_to_segments(labels: ArrayLike) -> list[Segment]:
-    """Maximal runs of a (T,) integer label array."""
-    array = np.asarray(labels)
-    if array.ndim != 1 or array.size == 0:
-        raise SegmentalInputError(f"labels must be a non-empty 1-D array, got shape {array.shape}")
-    cuts = np.flatnonzero(np.diff(array)) + 1
-    starts = np.concatenate([[0], cuts])
-    ends = np.concatenate([cuts - 1, [array.size - 1]])
-    return [Segment(int(array[a]), int(a), int(b)) for a, b in zip(starts, ends)]
-
-
-def fit_crf(
-    label_sequences: Sequence[ArrayLike],
-    num_states: int,
-    max_duration: int | ArrayLike | None = None,
-    transition_smoothing: float = 0.0,
-    duration_smoothing: float | None = 1.0,
-    allowed: NDArray[np.bool_] | None = None,
-    **weights: float,
-) -> SemiMarkovCRF:
-    """Estimate transitions, start/end priors and durations from labelled frame sequences.
-
-    Counts are taken over *segments* (maximal runs), never frames, so there are no self-loops
-    (the authors' code counted frames, which mixes durations into the transitions). Smoothing
-    is additive (Lidstone): ``p(s | s') = (n(s', s) + a) / (n(s') + a * K(s'))`` over the
-    ``K(s')`` successors that ``allowed`` permits (default: every other state); the priors use the
-    same ``a`` over all states. ``a = 0`` (default) gives the closed model of the paper: unseen
-    moves are impossible (-inf). Durations: ``max_duration`` default is each state's longest
-    observed segment (the overall longest for states never seen); ``duration_smoothing = b``
-    gives a histogram ``p(d | s) = (n_s(d) + b) / (n_s + b * D_s)`` for ``d = 1..D_s``, and
-    ``None`` a uniform duration term (0). ``weights`` are passed on (``w_obs``, ``w_seq``, ``w_dur``).
-    """
-    if transition_smoothing < 0 or (duration_smoothing is not None and duration_smoothing < 0):
-        raise SegmentalInputError("smoothing constants must be >= 0")
-    counts = np.zeros((num_states, num_states))
-    starts = np.zeros(num_states)
-    ends = np.zeros(num_states)
-    observed: list[list[int]] = [[] for _ in range(num_states)]
-    for index, labels in enumerate(label_sequences):
-        array = np.asarray(labels)
-        if array.size and (array.min() < 0 or array.max() >= num_states):
-            raise SegmentalInputError(f"label sequence {index} has labels outside 0..{num_states - 1}")
-        segments = labels_to_segments(array)
-        starts[segments[0].state] += 1
-        ends[segments[-1].state] += 1
-        for previous, current in zip(segments, segments[1:]):
-            counts[previous.state, current.state] += 1
-        for state, first, last in segments:
-            observed[state].append(last - first + 1)
-    if not starts.sum():
-        raise SegmentalInputError("fit needs at least one label sequence")
-    permitted = ~np.eye(num_states, dtype=bool) if allowed is None else np.asarray(allowed, bool) & ~np.eye(num_states, dtype=bool)
-    if (counts[~permitted] > 0).any():
-        a, b = np.argwhere((counts > 0) & ~permitted)[0]
-        raise SegmentalInputError(f"the labels move {a} -> {b}, which `allowed` forbids")
-    smoothed = np.where(permitted, counts + transition_smoothing, 0.0)
-    totals = smoothed.sum(axis=1, keepdims=True)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        transitions = np.where(smoothed > 0, np.log(smoothed) - np.log(totals), -np.inf)
-        start = np.log(starts + transition_smoothing) - np.log(starts.sum() + transition_smoothing * num_states)
-        end = np.log(ends + transition_smoothing) - np.log(ends.sum() + transition_smoothing * num_states)
-    longest_seen = max(max(d) for d in observed if d)
-    if max_duration is None:
-        bounds = np.array([max(d) if d else longest_seen for d in observed], dtype=np.intp)
-    else:
-        bounds = np.broadcast_to(np.asarray(max_duration, dtype=np.intp), (num_states,)).copy()
-    durations = None
-    if duration_smoothing is not None:
-        longest = int(bounds.max())
-        durations = np.full((num_states, longest), -np.inf)
-        for state, lengths in enumerate(observed):
-            histogram = np.bincount(np.minimum(lengths, bounds[state]), minlength=longest + 1)[1:bounds[state] + 1]
-            histogram = histogram + duration_smoothing
-            with np.errstate(divide="ignore"):
-                durations[state, :bounds[state]] = np.log(histogram) - np.log(histogram.sum())
-    return SemiMarkovCRF(Transitions.dense(transitions), start, end, bounds, durations, **weights)

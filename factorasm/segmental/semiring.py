@@ -1,9 +1,10 @@
 """Semirings for the one segmental dynamic program (the torch-struct idea: Rush, 2020).
 
 The log semiring (``plus`` = log-sum-exp, ``times`` = +) gives log-partition functions; the
-max semiring (``plus`` = max) gives Viterbi scores and, through arg-reductions, back-pointers.
-Both use ``-inf`` as their zero (an impossible path), and never exponentiate without shifting
-by the maximum.
+max semiring (``plus`` = max) gives Viterbi scores. Both use ``-inf`` as their zero (an
+impossible path) and never exponentiate without shifting by a maximum. Back-pointers are not
+recorded during the recursion: the Viterbi path is recovered afterwards by recomputing the
+arg-max of the few cells on the path (see ``SemiMarkovCRF.decode_segments``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,16 @@ class LogSemiring:
     """``plus`` = log-sum-exp, computed as ``m + log(sum(exp(x - m)))`` with ``m = max(x)``."""
 
     name = "log"
-    records_backpointers = False
+
+    @staticmethod
+    def plus(a: Array, b: Array) -> Array:
+        """Elementwise ``log(exp(a) + exp(b))`` (``-inf`` with ``-inf`` gives ``-inf``)."""
+        return np.logaddexp(a, b)
+
+    @staticmethod
+    def accumulate(x: Array, axis: int) -> Array:
+        """Running log-sum-exp along ``axis`` (``np.logaddexp.accumulate``)."""
+        return np.logaddexp.accumulate(x, axis=axis)
 
     @staticmethod
     def sum(x: Array, axis: int) -> Array:
@@ -29,28 +39,26 @@ class LogSemiring:
             total = np.log(np.sum(np.exp(x - safe), axis=axis, keepdims=True)) + safe
         return np.squeeze(np.where(np.isfinite(peak), total, peak), axis=axis)
 
-    @staticmethod
-    def argsum(x: Array, axis: int) -> tuple[Array, None]:
-        """Like :meth:`sum`; the log semiring records no back-pointers."""
-        return LogSemiring.sum(x, axis), None
-
 
 class MaxSemiring:
-    """``plus`` = max; :meth:`argsum` also returns the arg-max (first one on ties)."""
+    """``plus`` = max (the Viterbi semiring)."""
 
     name = "max"
-    records_backpointers = True
+
+    @staticmethod
+    def plus(a: Array, b: Array) -> Array:
+        """Elementwise maximum."""
+        return np.maximum(a, b)
+
+    @staticmethod
+    def accumulate(x: Array, axis: int) -> Array:
+        """Running maximum along ``axis``."""
+        return np.maximum.accumulate(x, axis=axis)
 
     @staticmethod
     def sum(x: Array, axis: int) -> Array:
         """Maximum along ``axis``."""
         return np.max(x, axis=axis)
-
-    @staticmethod
-    def argsum(x: Array, axis: int) -> tuple[Array, NDArray[np.intp]]:
-        """Maximum and its index along ``axis``."""
-        index = np.argmax(x, axis=axis)
-        return np.take_along_axis(x, np.expand_dims(index, axis), axis=axis).squeeze(axis), index
 
 
 Semiring = type[LogSemiring] | type[MaxSemiring]
