@@ -109,9 +109,18 @@ def _bench(args: argparse.Namespace) -> int:
     if args.name == "symmetry":
         result = bench_symmetry(args.model, args.max_states, args.seed)
     else:
-        result = bench_decode(args.frames, args.states, args.max_duration, args.successors, args.seed)
+        result = bench_decode(args.frames, args.states, args.max_duration, args.successors, args.seed,
+                              args.batch, args.peer_sizes, args.peer_timeout)
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
     return 0
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    """'25,50,100' -> (25, 50, 100); '' -> ()."""
+    try:
+        return tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from error
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -142,6 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--states", type=int, default=300, help="decode: S (default %(default)s)")
     bench.add_argument("--max-duration", type=int, default=300, help="decode: D (default %(default)s)")
     bench.add_argument("--successors", type=int, default=10, help="decode: sparse successors per state")
+    bench.add_argument("--batch", type=int, default=8, help="decode: sequences in the batched call")
+    bench.add_argument("--peer-sizes", type=_sizes, default=(25, 50, 100),
+                       help="decode: torch-struct's T values, comma-separated, '' for none (default 25,50,100)")
+    bench.add_argument("--peer-timeout", type=float, default=60.0, help="decode: seconds allowed per torch-struct call")
     bench.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file (default %(default)s)")
     bench.add_argument("--max-states", type=int, default=2000, help="states to enumerate (default %(default)s)")
     bench.add_argument("--seed", type=int, default=0, help="seed of the random relabellings")

@@ -56,9 +56,15 @@ def test_console_entry_point_is_installed():
 
 
 def test_bench_decode_prints_times_and_memory(capsys):
-    assert main(["bench", "decode", "--frames", "50", "--states", "6", "--max-duration", "5",
-                 "--successors", "2", "--json"]) == 0
+    assert main(["bench", "decode", "--frames", "48", "--states", "6", "--max-duration", "5",
+                 "--successors", "2", "--batch", "4", "--peer-sizes", "6", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    for case in ("dense", "sparse"):
+    for case in ("dense", "sparse", "sparse_durations"):
         for method in ("decode", "log_partition"):
             assert result[f"{case}_{method}_s"] >= 0 and result[f"{case}_{method}_peak_mb"] >= 0
+    assert result["batch_frames_each"] == 12 and result["batch_max_abs_difference"] < 1e-9
+    if result["peer"] == "torch-struct":
+        assert result["peer_largest_completed_T"] == 6 and result["speedup_log_partition"] > 0
+    assert main(["bench", "decode", "--frames", "20", "--states", "3", "--max-duration", "4",
+                 "--successors", "1", "--peer-sizes", "", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["peer"] == "not run (no sizes)"

@@ -26,7 +26,7 @@ import numpy as np
 
 from factorasm.errors import SegmentalInputError
 from factorasm.segmental.segments import Segment
-from factorasm.segmental.semimarkov import Batch, Marginals, SemiMarkovCRF, _weighted
+from factorasm.segmental.semimarkov import Batch, Marginals, SemiMarkovCRF, weighted
 from factorasm.segmental.semiring import Array, LogSemiring
 
 _CHUNK_ELEMENTS = 1 << 22
@@ -107,7 +107,7 @@ class Posterior:
         rng = np.random.default_rng(seed)
         crf, tables = self.crf, self.tables
         length = int(self.batch.lengths[item])
-        last_states = tables.end[item, length - 1] + _weighted(crf.w_seq, crf.end)
+        last_states = tables.end[item, length - 1] + weighted(crf.w_seq, crf.end)
         samples = []
         for _ in range(num_samples):
             state = _draw(rng, np.arange(crf.num_states), last_states)
@@ -160,7 +160,7 @@ class Posterior:
         crf, tables = self.crf, self.tables
         size, num_frames, num_states = self.batch.scores.shape
         log_prob = crf.duration_log_prob
-        weighted = _weighted(crf.w_dur, log_prob)
+        weighted_log_prob = weighted(crf.w_dur, log_prob)
         blocked = None
         if tables.impossible is not None:
             blocked = np.zeros((size, num_frames + 1, num_states), dtype=np.int64)
@@ -170,7 +170,7 @@ class Posterior:
         for duration in range(1, min(int(crf.max_duration.max()), num_frames) + 1):
             allowed = crf.max_duration >= duration
             ends = np.arange(duration - 1, num_frames)
-            log_p = (opened[:, ends - duration + 1] + tables.cumulative[:, ends + 1] + weighted[:, duration - 1]
+            log_p = (opened[:, ends - duration + 1] + tables.cumulative[:, ends + 1] + weighted_log_prob[:, duration - 1]
                      + self.after[:, ends] - self.log_partition[:, None, None])
             inside = self.valid[:, ends, None] & allowed[None, None, :]
             if blocked is not None:

@@ -210,11 +210,11 @@ class SemiMarkovCRF:
             duration = last - first + 1
             if duration > self.max_duration[state]:
                 return -np.inf
-            total += _weighted(self.w_obs, scores[first:last + 1, state].sum())
+            total += weighted(self.w_obs, scores[first:last + 1, state].sum())
             if self.duration_log_prob is not None:
-                total += _weighted(self.w_dur, self.duration_log_prob[state, duration - 1])
-            total += _weighted(self.w_seq, self.start[state] if m == 0 else dense[segments[m - 1].state, state])
-        return float(total + _weighted(self.w_seq, self.end)[segments[-1].state])
+                total += weighted(self.w_dur, self.duration_log_prob[state, duration - 1])
+            total += weighted(self.w_seq, self.start[state] if m == 0 else dense[segments[m - 1].state, state])
+        return float(total + weighted(self.w_seq, self.end)[segments[-1].state])
 
     def posterior(self, log_scores: ArrayLike, lengths: ArrayLike | None = None):  # -> Posterior
         """Forward and backward tables, from which every exact posterior quantity follows
@@ -252,18 +252,18 @@ class SemiMarkovCRF:
                 f"boundaries must be consecutive (start, end) ranges covering frames 0..{scores.shape[0] - 1}"
             )
         lengths = np.array(last) - np.array(first) + 1
-        segment_scores = _weighted(self.w_obs, np.add.reduceat(scores, np.array(first), axis=0))
+        segment_scores = weighted(self.w_obs, np.add.reduceat(scores, np.array(first), axis=0))
         segment_scores[lengths[:, None] > self.max_duration[None, :]] = -np.inf
         if self.duration_log_prob is not None:
             allowed = lengths <= self.duration_log_prob.shape[1]
             durations = np.full(segment_scores.shape, -np.inf)
             durations[allowed] = self.duration_log_prob[:, lengths[allowed] - 1].T
-            segment_scores = segment_scores + _weighted(self.w_dur, durations)
+            segment_scores = segment_scores + weighted(self.w_dur, durations)
         values = np.empty_like(segment_scores)
-        values[0] = _weighted(self.w_seq, self.start) + segment_scores[0]
+        values[0] = weighted(self.w_seq, self.start) + segment_scores[0]
         for m in range(1, len(boundaries)):
             values[m] = self._scaled_transitions.step(MaxSemiring, values[m - 1][None])[0] + segment_scores[m]
-        final = values[-1] + _weighted(self.w_seq, self.end)
+        final = values[-1] + weighted(self.w_seq, self.end)
         if not np.isfinite(final).any():
             raise SegmentalInputError("no state sequence is possible for these segments")
         states = np.empty(len(boundaries), dtype=np.intp)
@@ -287,7 +287,7 @@ class SemiMarkovCRF:
         enter = np.full(scores.shape, -np.inf)
         end = np.full(scores.shape, -np.inf)
         opened = np.full(scores.shape, -np.inf)
-        enter[:, 0] = _weighted(self.w_seq, self.start)
+        enter[:, 0] = weighted(self.w_seq, self.start)
         window = (
             BlockedWindows(semiring, opened, self.max_duration)
             if self.duration_log_prob is None and len(np.unique(self.max_duration)) <= MAX_BLOCK_GROUPS
@@ -306,14 +306,14 @@ class SemiMarkovCRF:
             if t + 1 < num_frames:
                 enter[:, t + 1] = step(semiring, end[:, t])
         last = end[np.arange(size), lengths - 1]
-        total = semiring.sum(last + _weighted(self.w_seq, self.end)[None], axis=1)
+        total = semiring.sum(last + weighted(self.w_seq, self.end)[None], axis=1)
         return ForwardTables(enter, end, total, cumulative, impossible if any_impossible.any() else None)
 
     def duration_table(self, longest: int) -> Array:
         """(D, S): ``w_dur * log p(d | s)`` in row ``d - 1``, ``-inf`` beyond ``D_s``."""
         duration = np.zeros((longest, self.num_states))
         if self.duration_log_prob is not None:
-            duration = _weighted(self.w_dur, self.duration_log_prob[:, :longest].T)
+            duration = weighted(self.w_dur, self.duration_log_prob[:, :longest].T)
         duration[np.arange(longest)[:, None] >= self.max_duration[None, :]] = -np.inf
         return duration
 
@@ -326,7 +326,7 @@ class SemiMarkovCRF:
         cumulative = tables.cumulative[item, :, state]
         values = tables.enter[item, firsts, state] - cumulative[firsts] + cumulative[end_frame + 1]
         if self.duration_log_prob is not None:
-            values = values + _weighted(self.w_dur, self.duration_log_prob[state, :bound])
+            values = values + weighted(self.w_dur, self.duration_log_prob[state, :bound])
         if tables.impossible is not None:
             blocked = np.flatnonzero(tables.impossible[item, firsts[-1]:end_frame + 1, state])
             if blocked.size:
@@ -335,7 +335,7 @@ class SemiMarkovCRF:
 
     def _backtrack(self, tables: ForwardTables, item: int, length: int) -> list[Segment]:
         """Recover the Viterbi path by recomputing the arg-max at each cell on it."""
-        state = int(np.argmax(tables.end[item, length - 1] + _weighted(self.w_seq, self.end)))
+        state = int(np.argmax(tables.end[item, length - 1] + weighted(self.w_seq, self.end)))
         segments = []
         t = length - 1
         while t >= 0:
@@ -400,7 +400,7 @@ class SemiMarkovCRF:
             )
 
 
-def _weighted(weight: float, values: ArrayLike) -> Array:
+def weighted(weight: float, values: ArrayLike) -> Array:
     """``weight * values`` with ``-inf`` kept ``-inf`` (also for weight 0, where 0 * -inf is NaN)."""
     values = np.asarray(values, dtype=np.float64)
     return np.where(np.isneginf(values), -np.inf, weight * values)
