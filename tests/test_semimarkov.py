@@ -75,7 +75,8 @@ def test_decode_log_partition_and_marginals_equal_enumeration(problem):
             frames[first:last + 1, state] += p
             starts[first, state] += p
             ends[last, state] += p
-    marginals = crf.marginals(scores)
+    marginals = crf.posterior(scores).marginals()
+    np.testing.assert_allclose(crf.marginals(scores), frames, atol=1e-9)
     np.testing.assert_allclose(marginals.frames, frames, atol=1e-9)
     np.testing.assert_allclose(marginals.starts, starts, atol=1e-9)
     np.testing.assert_allclose(marginals.ends, ends, atol=1e-9)
@@ -145,8 +146,8 @@ def test_a_padded_batch_gives_each_sequence_its_own_results(problem_list, garbag
         assert crf.score(scores, path) == pytest.approx(crf.score(scores, crf.decode_segments(scores)), abs=1e-9)
     marginals = crf.marginals(batch, lengths)
     for item, scores in enumerate(sequences):
-        np.testing.assert_allclose(marginals.frames[item, :len(scores)], crf.marginals(scores).frames, atol=1e-9)
-        assert not marginals.frames[item, len(scores):].any()
+        np.testing.assert_allclose(marginals[item, :len(scores)], crf.marginals(scores), atol=1e-9)
+        assert not marginals[item, len(scores):].any()
 
 
 @given(problems(), st.data())
@@ -181,7 +182,7 @@ def test_long_sequences_stay_finite_and_normalised():
         matrix[s, [k for k in range(num_states) if k != s]] = weights[s]
     crf = SemiMarkovCRF(matrix, np.zeros(num_states), np.zeros(num_states), 40)
     scores = rng.normal(size=(num_frames, num_states)) * 3
-    marginals = crf.marginals(scores)
+    marginals = crf.posterior(scores).marginals()
     assert np.isfinite(marginals.log_partition)
     np.testing.assert_allclose(marginals.frames.sum(axis=1), 1.0, atol=1e-8)
     assert marginals.frames.min() > -1e-9
@@ -268,6 +269,6 @@ def test_blocked_windows_equal_the_direct_windows(sparse):
     direct = SemiMarkovCRF(transitions, np.zeros(num_states), np.zeros(num_states), bounds,
                            np.zeros((num_states, 12)))
     assert blocked.log_partition(scores) == pytest.approx(direct.log_partition(scores), rel=1e-12)
-    np.testing.assert_allclose(blocked.marginals(scores).frames, direct.marginals(scores).frames, atol=1e-10)
+    np.testing.assert_allclose(blocked.marginals(scores), direct.marginals(scores), atol=1e-10)
     assert blocked.score(scores, blocked.decode_segments(scores)) == pytest.approx(
         direct.score(scores, direct.decode_segments(scores)), rel=1e-12)

@@ -223,10 +223,11 @@ class SemiMarkovCRF:
 
         return Posterior(self, self.check_scores(log_scores, lengths))
 
-    def marginals(self, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> Marginals:
-        """Exact posterior marginals of frames and of segment starts and ends."""
-        posterior = self.posterior(log_scores, lengths)
-        return posterior.marginals()
+    def marginals(self, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> Array:
+        """(T, S) exact posterior P(frame t is in state s), rows summing to 1 ((B, T, S) for a
+        batch, zero past each length). ``posterior(...).marginals()`` adds segment starts and ends."""
+        frames = self.posterior(log_scores, lengths).frames()
+        return frames if np.asarray(log_scores).ndim == 3 else frames[0]
 
     def reversed(self) -> SemiMarkovCRF:
         """The same model read backwards in time: transposed transitions, start and end swapped."""
