@@ -104,10 +104,12 @@ def _assembly101(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from factorasm.experiments.bench import bench_decode, bench_symmetry
+    from factorasm.experiments.bench import bench_decode, bench_score, bench_symmetry
 
     if args.name == "symmetry":
         result = bench_symmetry(args.model, args.max_states, args.seed)
+    elif args.name == "score":
+        result = bench_score(args.seed)
     else:
         result = bench_decode(args.frames, args.states, args.max_duration, args.successors, args.seed,
                               args.batch, args.peer_sizes, args.peer_timeout)
@@ -145,8 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     labels.set_defaults(run=_labels)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
-    bench.add_argument("name", choices=["symmetry", "decode"],
-                       help="symmetry: canonical keys and look-ups; decode: semi-Markov inference")
+    bench.add_argument("name", choices=["symmetry", "decode", "score"],
+                       help="symmetry: canonical keys and look-ups; decode: semi-Markov inference; "
+                            "score: the pose-graph factor's naive GTSAM, cached GTSAM and fast paths")
     bench.add_argument("--frames", type=int, default=10_000, help="decode: T (default %(default)s)")
     bench.add_argument("--states", type=int, default=300, help="decode: S (default %(default)s)")
     bench.add_argument("--max-duration", type=int, default=300, help="decode: D (default %(default)s)")

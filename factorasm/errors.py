@@ -88,3 +88,20 @@ class OutOfVocabularyError(FactorasmError, KeyError):
 
 class SegmentalInputError(FactorasmError, ValueError):
     """Bad input to the semi-Markov layer: NaN scores, shapes, duration bounds, dead paths."""
+
+
+class PoseInputError(FactorasmError, ValueError):
+    """Bad pose input: shapes, NaN poses, rotations that are not rotations, unknown parts."""
+
+
+class FactorConfigError(FactorasmError, ValueError):
+    """An unknown factor, or a factor parameter that is unknown, missing or out of range
+    (``parameter`` names it, where there is one)."""
+
+    def __init__(self, problem: str, parameter: str | None = None) -> None:
+        self.parameter = parameter
+        super().__init__(problem)
+
+
+class RotationProjectedWarning(UserWarning):
+    """Nearly-orthonormal rotations were replaced by the closest rotations (see PoseObservations)."""

@@ -197,7 +197,7 @@ def test_duplicate_toml_key_is_a_syntax_error(tmp_path: Path) -> None:
 
 def test_unknown_top_level_key(tmp_path: Path) -> None:
     error, path = load_error(tmp_path, variant(('name = "pegs"\n', 'name = "pegs"\nversion = 2\n')))
-    assert_names(error, path, "version", "unknown key", "description, mating, name, part_types, parts")
+    assert_names(error, path, "version", "unknown key", "description, factors, mating, name, part_types, parts")
 
 
 def test_unknown_key_in_contact(tmp_path: Path) -> None:

@@ -50,9 +50,13 @@ class AssemblyModel:
         parts: Mapping[str, str],
         mating_rules: Iterable[MatingRule],
         description: str = "",
+        factor_specs: Mapping[str, Mapping[str, object]] | None = None,
+        source: str | None = None,
     ) -> None:
         self.name = name
         self.description = description
+        self.factor_specs: dict[str, dict[str, object]] = {k: dict(v) for k, v in (factor_specs or {}).items()}
+        self.source = source
         self.part_types: dict[str, PartType] = dict(part_types)
         self.part_type_of: dict[str, str] = dict(parts)
         for part, type_name in self.part_type_of.items():

@@ -27,7 +27,7 @@ from factorasm.errors import ModelFileError
 from factorasm.geometry import frame_from_axes, make_pose, rotation_about
 
 _NAME = re.compile(r"^[A-Za-z0-9_.]+$")
-_TOP_KEYS = {"name", "description", "parts", "part_types", "mating"}
+_TOP_KEYS = {"name", "description", "parts", "part_types", "mating", "factors"}
 _TYPE_KEYS = {"contacts", "contact_grids", "symmetries", "mesh"}
 _CONTACT_KEYS = {"kind", "position", "normal", "x_axis"}
 _GRID_KEYS = {"prefix", "kind", "counts", "pitch", "center", "normal", "x_axis"}
@@ -127,10 +127,23 @@ def model_from_dict(raw: Mapping[str, Any], path: str | Path = "<model>") -> Ass
         _mating_rule(reader, value, f"mating[{i}]", kinds)
         for i, value in enumerate(_list_of_tables(reader, raw.get("mating", []), "mating"))
     ]
+    factor_specs = _factor_specs(reader, raw.get("factors", {}))
     try:
-        return AssemblyModel(name, part_types, parts, rules, description)
+        return AssemblyModel(name, part_types, parts, rules, description, factor_specs, str(path))
     except ValueError as error:
         raise reader.fail("mating", str(error)) from None
+
+
+def _factor_specs(reader: _Reader, value: Any) -> dict[str, dict[str, Any]]:
+    """``[factors.NAME]`` tables of scalar parameters; the factor layer checks names and values."""
+    specs = {}
+    for name, parameters in reader.table(value, "factors").items():
+        key = f"factors.{reader.name(name, f'factors.{name}')}"
+        for parameter, setting in reader.table(parameters, key).items():
+            if not isinstance(setting, (bool, int, float, str)):
+                raise reader.fail(f"{key}.{parameter}", f"must be a number, string or boolean, got {setting!r}")
+        specs[name] = dict(parameters)
+    return specs
 
 
 def _list_of_tables(reader: _Reader, value: Any, key: str) -> list[Mapping[str, Any]]:

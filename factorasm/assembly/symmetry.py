@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import math
 from collections.abc import Iterator, Mapping
 
 from factorasm.assembly.joints import Joint
@@ -277,3 +278,29 @@ def _consistent(
         if joint.other(part) in part_map and map_joint(s.model, joint, part_map, elements) not in t.joints:
             return False
     return True
+
+
+def symmetry_group_size(model: AssemblyModel) -> int:
+    """|G|: the permutations of identical parts times every part's self-symmetries."""
+    size = 1
+    for type_name in model.part_types:
+        size *= math.factorial(len(model.parts_of_type(type_name)))
+    for part in model.part_names:
+        size *= len(model.type_of(part).group)
+    return size
+
+
+def state_variants(state: AssemblyState, max_group_size: int = 100_000) -> tuple[AssemblyState, ...]:
+    """The distinct labelled states equivalent to ``state`` (its orbit under the symmetry group),
+    ``state`` first. They describe the same physical assembly with identical parts swapped or
+    symmetric parts turned, so they predict different poses for the labelled parts. Brute force
+    over the group; raises ``ValueError`` when |G| exceeds ``max_group_size``."""
+    size = symmetry_group_size(state.model)
+    if size > max_group_size:
+        raise ValueError(f"model '{state.model.name}' has a symmetry group of {size} elements, more than "
+                         f"max_group_size={max_group_size}; score the representatives only")
+    seen = {state.joints: state}
+    for part_map, elements in symmetry_group(state.model):
+        variant = relabel(state, part_map, elements)
+        seen.setdefault(variant.joints, variant)
+    return tuple(seen.values())

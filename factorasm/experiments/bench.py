@@ -185,3 +185,98 @@ def _bench_peer(sizes: tuple[int, ...], timeout_s: float, seed: int, num_states:
         "speedup_argmax": round(completed["argmax_s"] / ours["decode_segments"], 1),
     })
     return result
+
+
+def bench_score(seed: int = 0, naive_frames: int = 4, gtsam_frames: int = 30) -> dict[str, object]:
+    """(frame x hypothesis) scores per second of the pose-graph factor, side by side: naive
+    GTSAM (one graph per frame and state), component-cached GTSAM and the closed-form fast path,
+    at N=6, S=10, T=3000 and N=10, S=300, T=1000, on random models and states (see
+    :func:`random_problem`). The GTSAM paths run on the first ``naive_frames`` / ``gtsam_frames``
+    frames (rates, not totals); the fast path on all. Then the fast and cached-GTSAM paths on 1
+    and 2 worker processes (warm pools), with the largest difference from the serial scores."""
+    import numpy as np
+
+    from factorasm.factors import PoseGraphFactor
+    from factorasm.factors.parallel import ParallelScorer
+
+    result: dict[str, object] = {"benchmark": "score", "seed": seed}
+    fast, cached = PoseGraphFactor(backend="fast"), PoseGraphFactor(backend="gtsam")
+    for num_parts, num_states, num_frames in ((6, 10, 3000), (10, 300, 1000)):
+        states, observations = random_problem(num_parts, num_states, num_frames, seed)
+        tag = f"N{num_parts}_S{num_states}_T{num_frames}"
+        rates = {}
+        for name, factor, frames, method in (
+            ("naive_gtsam", cached, naive_frames, "score_per_hypothesis"),
+            ("cached_gtsam", cached, gtsam_frames, "score"),
+            ("fast", fast, num_frames, "score"),
+        ):
+            subset = observations.frames(slice(0, frames))
+            start = time.perf_counter()
+            scores = getattr(factor, method)(subset, states)
+            rates[name] = frames * num_states / (time.perf_counter() - start)
+            if name == "naive_gtsam":
+                reference = scores
+        result[f"{tag}_scores_per_s"] = {k: round(v, 1) for k, v in rates.items()}
+        result[f"{tag}_fast_over_naive_gtsam"] = round(rates["fast"] / rates["naive_gtsam"], 1)
+        result[f"{tag}_cached_over_naive_gtsam"] = round(rates["cached_gtsam"] / rates["naive_gtsam"], 1)
+        check = fast.score(observations.frames(slice(0, naive_frames)), states)
+        result[f"{tag}_fast_vs_naive_max_relative_difference"] = float(
+            np.max(np.abs(check - reference) / np.maximum(1.0, np.abs(reference))))
+    states, observations = random_problem(10, 300, 1000, seed)
+    for name, factor, frames in (("fast", fast, 1000), ("cached_gtsam", cached, 40)):
+        subset = observations.frames(slice(0, frames))
+        serial = factor.score(subset, states)
+        for workers in (1, 2):
+            with ParallelScorer(workers) as pool:
+                pool.score(factor, subset.frames(slice(0, workers)), states[:2])  # warm the workers
+                start = time.perf_counter()
+                scores = pool.score(factor, subset, states)
+                elapsed = time.perf_counter() - start
+            result[f"parallel_{name}_{workers}_workers_s"] = round(elapsed, 3)
+            result[f"parallel_{name}_{workers}_workers_max_abs_difference"] = float(np.abs(scores - serial).max())
+        result[f"parallel_{name}_speedup_2_workers"] = round(
+            result[f"parallel_{name}_1_workers_s"] / result[f"parallel_{name}_2_workers_s"], 2)
+    return result
+
+
+def random_problem(num_parts: int, num_states: int, num_frames: int, seed: int):
+    """A seeded random model (``num_parts`` parts of distinct types, three holes each at random
+    on a 40 cm body), ``num_states`` distinct states from random build walks (each walk adds
+    feasible connections one at a time until it is one component), and simulated observations
+    (2 degrees, 1 cm noise, 10% of parts missing), frame t showing a random one of the states."""
+    import numpy as np
+
+    from factorasm.assembly import AssemblyState, StateVocabulary, feasible_connections, model_from_dict
+    from factorasm.data.simulated_poses import simulate_pose_observations
+
+    rng = np.random.default_rng(seed)
+
+    def unit(vector):
+        return (vector / np.linalg.norm(vector)).tolist()
+
+    types = {}
+    for k in range(num_parts):
+        contacts = {}
+        for c in range(3):
+            normal = rng.normal(size=3)
+            contacts[f"hole_{c + 1}"] = {"kind": "hole", "position": rng.uniform(-0.2, 0.2, 3).tolist(),
+                                         "normal": unit(normal), "x_axis": unit(np.cross(normal, rng.normal(size=3)))}
+        types[f"type_{k}"] = {"contacts": contacts}
+    model = model_from_dict({
+        "name": f"random_{num_parts}", "parts": {f"part_{k}": f"type_{k}" for k in range(num_parts)},
+        "part_types": types, "mating": [{"kinds": ["hole", "hole"], "twists_deg": [0]}],
+    }, "<random model>")
+    vocab = StateVocabulary(model, [AssemblyState.empty(model)])
+    for _ in range(100 * num_states):
+        if len(vocab) >= num_states:
+            break
+        state = AssemblyState.empty(model)
+        while len(state.components) > 1 and len(vocab) < num_states:
+            options = list(feasible_connections(state))
+            if not options:
+                break
+            state = options[rng.integers(len(options))][1]
+            vocab.add(state)
+    states = list(vocab)[:num_states]
+    shown = [states[i] for i in rng.integers(len(states), size=num_frames)]
+    return states, simulate_pose_observations(shown, seed=seed + 1, missing=0.1)

@@ -1,0 +1,59 @@
+"""Fusing marker pose estimates into part poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from factorasm.errors import PoseInputError
+from factorasm.geometry.fusion import fuse_pose_estimates, part_poses_from_markers
+from factorasm.geometry.lie import inverse, se3_exp, se3_log
+
+
+def test_agreeing_estimates_fuse_to_their_pose_and_missing_ones_are_ignored():
+    rng = np.random.default_rng(0)
+    truth = se3_exp(rng.normal(size=6))
+    estimates = np.stack([truth, truth, np.full((4, 4), np.nan)])[None]
+    fused = fuse_pose_estimates(estimates, [[True, True, False]])
+    np.testing.assert_allclose(fused.poses[0], truth, atol=1e-12)
+    assert fused.observed.tolist() == [True] and fused.count.tolist() == [2]
+    nothing = fuse_pose_estimates(estimates, [[False, False, False]])
+    assert not nothing.observed[0] and np.isnan(nothing.covariance[0]).all()
+
+
+def test_weighted_means_and_the_covariance_of_the_mean():
+    rng = np.random.default_rng(1)
+    truth = se3_exp(rng.normal(size=6))
+    noise = rng.normal(size=(4000, 6)) * np.array([0.02] * 3 + [0.005] * 3)
+    estimates = (truth @ se3_exp(noise))[None]
+    fused = fuse_pose_estimates(estimates, np.ones((1, 4000), bool))
+    error = se3_log(inverse(truth) @ fused.poses[0])
+    assert np.abs(error).max() < 4 * 0.02 / np.sqrt(4000)
+    expected = np.diag([0.02**2] * 3 + [0.005**2] * 3) / 4000
+    np.testing.assert_allclose(np.diag(fused.covariance[0]), np.diag(expected), rtol=0.1)
+    two = np.stack([se3_exp([0, 0, 0, 0, 0, 0]), se3_exp([0, 0, 0, 1.0, 0, 0])])[None]
+    weighted = fuse_pose_estimates(two, [[True, True]], weights=[3.0, 1.0])
+    assert weighted.poses[0, 0, 3] == pytest.approx(0.25)
+
+
+def test_marker_bundles_seen_by_two_cameras_recover_the_part_pose():
+    rng = np.random.default_rng(2)
+    part = se3_exp(rng.normal(size=6))
+    cameras = se3_exp(rng.normal(size=(2, 6)))
+    bundle = se3_exp(rng.normal(size=(3, 6)) * 0.2)  # T_part_marker
+    marker_in_camera = inverse(cameras)[:, None] @ part @ bundle[None]  # (C, M, 4, 4)
+    valid = np.array([[True, False, True], [False, True, False]])
+    fused = part_poses_from_markers(marker_in_camera[None], valid[None], bundle, cameras)
+    np.testing.assert_allclose(fused.poses[0], part, atol=1e-12)
+    assert fused.count[0] == 3
+
+
+def test_bad_estimates_are_refused_by_name():
+    with pytest.raises(PoseInputError, match=r"\(T, K, 4, 4\)"):
+        fuse_pose_estimates(np.zeros((2, 4, 4)), np.ones((2, 1), bool))
+    with pytest.raises(PoseInputError, match=r"estimate \[0, 1\] is marked valid but is not finite"):
+        fuse_pose_estimates(np.stack([np.eye(4), np.full((4, 4), np.nan)])[None], [[True, True]])
+    with pytest.raises(PoseInputError, match="weights must be finite and >= 0"):
+        fuse_pose_estimates(np.eye(4)[None, None], [[True]], weights=[-1.0])
+    with pytest.raises(PoseInputError, match=r"part_to_marker must be \(2, 4, 4\)"):
+        part_poses_from_markers(np.tile(np.eye(4), (1, 1, 2, 1, 1)), np.ones((1, 1, 2), bool), np.eye(4)[None])

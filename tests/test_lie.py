@@ -1,0 +1,69 @@
+"""Batched SE(3) maps against GTSAM, and rotation averaging against brute force."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.optimize import minimize
+
+from factorasm.geometry.lie import (
+    adjoint,
+    chordal_mean,
+    closest_rotation,
+    inverse,
+    se3_exp,
+    se3_left_jacobian_inverse,
+    se3_log,
+    so3_exp,
+)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 0.0099, 0.0101, 0.5, 2.0, 3.1, np.pi - 0.011, np.pi - 1e-6])
+def test_exp_and_log_equal_gtsam_pose3(angle):
+    rng = np.random.default_rng(int(angle * 1000))
+    xi = rng.normal(size=(30, 6))
+    norms = np.linalg.norm(xi[:, :3], axis=1, keepdims=True)
+    xi[:, :3] *= angle / norms
+    poses = se3_exp(xi)
+    expected = np.array([gtsam.Pose3.Expmap(x).matrix() for x in xi])
+    np.testing.assert_allclose(poses, expected, atol=1e-13)
+    logs = np.array([gtsam.Pose3.Logmap(gtsam.Pose3(p)) for p in poses])
+    np.testing.assert_allclose(se3_log(poses), logs, atol=1e-10)
+
+
+def test_adjoint_moves_a_right_perturbation_to_the_left():
+    rng = np.random.default_rng(0)
+    pose, xi = se3_exp(rng.normal(size=6)), rng.normal(size=6) * 0.3
+    np.testing.assert_allclose(pose @ se3_exp(xi), se3_exp(adjoint(pose) @ xi) @ pose, atol=1e-12)
+    np.testing.assert_allclose(inverse(pose) @ pose, np.eye(4), atol=1e-12)
+
+
+def test_left_jacobian_inverse_linearises_the_composition():
+    rng = np.random.default_rng(1)
+    xi = rng.normal(size=6) * 0.1
+    a = rng.normal(size=6) * 1e-6
+    expected = se3_log(se3_exp(a) @ se3_exp(xi)) - xi
+    np.testing.assert_allclose(se3_left_jacobian_inverse(xi) @ a, expected, atol=1e-12)
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 2.0))
+def test_closest_rotation_and_chordal_mean_minimise_the_chordal_distance(seed, spread):
+    rng = np.random.default_rng(seed)
+    rotations = so3_exp(rng.normal(size=(5, 3)) * spread)
+    weights = rng.uniform(0.1, 1.0, size=5)
+    mean = chordal_mean(rotations, weights)
+    np.testing.assert_allclose(mean.T @ mean, np.eye(3), atol=1e-12)
+    assert np.linalg.det(mean) == pytest.approx(1.0)
+
+    def cost(w):
+        r = so3_exp(w) @ mean
+        return float((weights[:, None, None] * (r - rotations) ** 2).sum())
+
+    best = minimize(cost, np.zeros(3), method="BFGS")
+    assert cost(np.zeros(3)) <= best.fun + 1e-9
+    reflection = np.diag([1.0, 1.0, -1.0])
+    fixed = closest_rotation(reflection)
+    assert np.linalg.det(fixed) == pytest.approx(1.0)
