@@ -110,8 +110,12 @@ def _bench(args: argparse.Namespace) -> int:
         result = bench_symmetry(args.model, args.max_states, args.seed)
     elif args.name == "score":
         result = bench_score(args.seed)
+    elif args.name == "identify":
+        from factorasm.experiments.identify import identification_report
+
+        result = identification_report(args.model, args.seed, args.frames or 200)
     else:
-        result = bench_decode(args.frames, args.states, args.max_duration, args.successors, args.seed,
+        result = bench_decode(args.frames or 10_000, args.states, args.max_duration, args.successors, args.seed,
                               args.batch, args.peer_sizes, args.peer_timeout)
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
     return 0
@@ -147,10 +151,11 @@ def build_parser() -> argparse.ArgumentParser:
     labels.set_defaults(run=_labels)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
-    bench.add_argument("name", choices=["symmetry", "decode", "score"],
+    bench.add_argument("name", choices=["symmetry", "decode", "score", "identify"],
                        help="symmetry: canonical keys and look-ups; decode: semi-Markov inference; "
-                            "score: the pose-graph factor's naive GTSAM, cached GTSAM and fast paths")
-    bench.add_argument("--frames", type=int, default=10_000, help="decode: T (default %(default)s)")
+                            "score: the pose-graph factor's naive GTSAM, cached GTSAM and fast paths; "
+                            "identify: how often each factor ranks the true state first (--frames, default 200)")
+    bench.add_argument("--frames", type=int, default=None, help="decode: T (default 10000); identify: frames (default 200)")
     bench.add_argument("--states", type=int, default=300, help="decode: S (default %(default)s)")
     bench.add_argument("--max-duration", type=int, default=300, help="decode: D (default %(default)s)")
     bench.add_argument("--successors", type=int, default=10, help="decode: sparse successors per state")

@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from factorasm.cli import main
 from tests.conftest import ROOT
 
@@ -68,3 +70,20 @@ def test_bench_decode_prints_times_and_memory(capsys):
     assert main(["bench", "decode", "--frames", "20", "--states", "3", "--max-duration", "4",
                  "--successors", "1", "--peer-sizes", "", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["peer"] == "not run (no sizes)"
+
+
+def test_score_and_identify_benchmarks_measure_side_by_side():
+    from factorasm.experiments.bench import bench_score
+    from factorasm.experiments.identify import identification_report
+
+    result = bench_score(seed=1, naive_frames=2, gtsam_frames=2, sizes=((4, 5, 6),), parallel_gtsam_frames=4)
+    rates = result["N4_S5_T6_scores_per_s"]
+    assert set(rates) == {"naive_gtsam", "cached_gtsam", "fast"} and min(rates.values()) > 0
+    assert result["N4_S5_T6_fast_vs_naive_relative_difference_true_states_max"] < 1e-3
+    assert result["parallel_fast_2_workers_max_abs_difference"] == 0.0
+    report = identification_report(ROOT / "models" / "ikea_chair.toml", seed=2, frames=12,
+                                   missing_rates=(0.0,), max_actions=2)
+    assert report["states"] == 1 + 10 + 61
+    outcome = report["missing_0pct_pose_graph"]
+    assert outcome["unique_best"] + outcome["tied"] + outcome["beaten"] == pytest.approx(1.0)
+    assert outcome["beaten"] == 0.0

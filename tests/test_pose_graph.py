@@ -86,7 +86,9 @@ def test_a_state_scores_its_symmetric_variants_by_their_mixture(chair, build):
     obs = simulate_pose_observations([swapped] * 5, seed=6)
     mixture = PoseGraphFactor(symmetry="logsumexp").score(obs, [truth, swapped])
     np.testing.assert_allclose(mixture[:, 0], mixture[:, 1], atol=1e-9)  # one class, one score
-    best = PoseGraphFactor(symmetry="max").score(obs, [truth])[:, 0]
+    best = PoseGraphFactor().score(obs, [truth, swapped])
+    np.testing.assert_allclose(best[:, 0], best[:, 1], atol=1e-9)
+    best = best[:, 0]
     representative = PoseGraphFactor(symmetry="representative").score(obs, [truth, swapped])
     assert (representative[:, 1] > representative[:, 0] + 100).all()  # the labelling seen wins
     assert (best >= mixture[:, 0]).all() and (best - mixture[:, 0] <= np.log(8) + 1e-9).all()

@@ -187,13 +187,17 @@ def _bench_peer(sizes: tuple[int, ...], timeout_s: float, seed: int, num_states:
     return result
 
 
-def bench_score(seed: int = 0, naive_frames: int = 4, gtsam_frames: int = 30) -> dict[str, object]:
+def bench_score(seed: int = 0, naive_frames: int = 4, gtsam_frames: int = 30,
+                sizes: tuple[tuple[int, int, int], ...] = ((6, 10, 3000), (10, 300, 1000)),
+                parallel_gtsam_frames: int = 40) -> dict[str, object]:
     """(frame x hypothesis) scores per second of the pose-graph factor, side by side: naive
     GTSAM (one graph per frame and state), component-cached GTSAM and the closed-form fast path,
-    at N=6, S=10, T=3000 and N=10, S=300, T=1000, on random models and states (see
-    :func:`random_problem`). The GTSAM paths run on the first ``naive_frames`` / ``gtsam_frames``
-    frames (rates, not totals); the fast path on all. Then the fast and cached-GTSAM paths on 1
-    and 2 worker processes (warm pools), with the largest difference from the serial scores."""
+    at each (N parts, S states, T frames) of ``sizes`` (default N=6, S=10, T=3000 and N=10,
+    S=300, T=1000), on random models and states (see :func:`random_problem`). The GTSAM paths
+    run on the first ``naive_frames`` / ``gtsam_frames`` frames (rates, not totals); the fast
+    path on all. Then, at the last size, the fast path (all frames) and cached GTSAM (the first
+    ``parallel_gtsam_frames``) on 1 and 2 worker processes (warm pools), with the largest
+    difference from the serial scores."""
     import numpy as np
 
     from factorasm.factors import PoseGraphFactor
@@ -201,8 +205,8 @@ def bench_score(seed: int = 0, naive_frames: int = 4, gtsam_frames: int = 30) ->
 
     result: dict[str, object] = {"benchmark": "score", "seed": seed}
     fast, cached = PoseGraphFactor(backend="fast"), PoseGraphFactor(backend="gtsam")
-    for num_parts, num_states, num_frames in ((6, 10, 3000), (10, 300, 1000)):
-        states, observations = random_problem(num_parts, num_states, num_frames, seed)
+    for num_parts, num_states, num_frames in sizes:
+        states, observations, shown_states = random_problem(num_parts, num_states, num_frames, seed)
         tag = f"N{num_parts}_S{num_states}_T{num_frames}"
         rates = {}
         for name, factor, frames, method in (
@@ -219,11 +223,15 @@ def bench_score(seed: int = 0, naive_frames: int = 4, gtsam_frames: int = 30) ->
         result[f"{tag}_scores_per_s"] = {k: round(v, 1) for k, v in rates.items()}
         result[f"{tag}_fast_over_naive_gtsam"] = round(rates["fast"] / rates["naive_gtsam"], 1)
         result[f"{tag}_cached_over_naive_gtsam"] = round(rates["cached_gtsam"] / rates["naive_gtsam"], 1)
+        # Agreement where the hypothesis is the frame's true state (plausible), and everywhere.
         check = fast.score(observations.frames(slice(0, naive_frames)), states)
-        result[f"{tag}_fast_vs_naive_max_relative_difference"] = float(
-            np.max(np.abs(check - reference) / np.maximum(1.0, np.abs(reference))))
-    states, observations = random_problem(10, 300, 1000, seed)
-    for name, factor, frames in (("fast", fast, 1000), ("cached_gtsam", cached, 40)):
+        difference = np.abs(check - reference) / np.maximum(1.0, np.abs(reference))
+        shown = [states.index(s) for s in shown_states[:naive_frames]]
+        result[f"{tag}_fast_vs_naive_relative_difference_true_states_max"] = float(difference[np.arange(naive_frames), shown].max())
+        result[f"{tag}_fast_vs_naive_relative_difference_all_median"] = float(np.median(difference))
+    num_parts, num_states, num_frames = sizes[-1]
+    states, observations, _ = random_problem(num_parts, num_states, num_frames, seed)
+    for name, factor, frames in (("fast", fast, num_frames), ("cached_gtsam", cached, parallel_gtsam_frames)):
         subset = observations.frames(slice(0, frames))
         serial = factor.score(subset, states)
         for workers in (1, 2):
@@ -243,7 +251,8 @@ def random_problem(num_parts: int, num_states: int, num_frames: int, seed: int):
     """A seeded random model (``num_parts`` parts of distinct types, three holes each at random
     on a 40 cm body), ``num_states`` distinct states from random build walks (each walk adds
     feasible connections one at a time until it is one component), and simulated observations
-    (2 degrees, 1 cm noise, 10% of parts missing), frame t showing a random one of the states."""
+    (2 degrees, 1 cm noise, 10% of parts missing), frame t showing a random one of the states:
+    ``(states, observations, shown)``."""
     import numpy as np
 
     from factorasm.assembly import AssemblyState, StateVocabulary, feasible_connections, model_from_dict
@@ -279,4 +288,4 @@ def random_problem(num_parts: int, num_states: int, num_frames: int, seed: int):
             vocab.add(state)
     states = list(vocab)[:num_states]
     shown = [states[i] for i in rng.integers(len(states), size=num_frames)]
-    return states, simulate_pose_observations(shown, seed=seed + 1, missing=0.1)
+    return states, simulate_pose_observations(shown, seed=seed + 1, missing=0.1), shown

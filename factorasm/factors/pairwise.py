@@ -8,8 +8,8 @@ where ``delta_ij(s)`` is the translation from part j to part i that the hypothes
 predicts. The paper leaves the frame implicit; here it is expressed in the world through the
 observed orientation of part ``j``: ``delta_ij = R_j t_{j,i}`` with ``t_{j,i}`` the translation
 of ``T_j_i``. Pairs with an unobserved part are left out (masked), for every hypothesis alike.
-Symmetric variants of a state (see :mod:`factorasm.factors.pose_graph`) are combined by
-``max`` by default: the feature is an energy, not a normalised likelihood.
+Symmetric variants of a state are combined as in :mod:`factorasm.factors.pose_graph` (``max``
+by default; the feature is an energy, not a normalised likelihood, so a mixture means little).
 """
 
 from __future__ import annotations

@@ -5,10 +5,14 @@ A state's score is the sum over its connected components (they share no variable
 distinct component evaluated once for all frames however many states contain it. With
 identical or symmetric parts, a vocabulary state stands for all its labelled variants (beams
 swapped, a beam turned): the observations name physical parts, so each variant predicts
-different poses. The state's score is their mixture evidence,
-``log (1/K) sum_k p(y | variant_k)`` (``symmetry="logsumexp"``, default): the likelihood of the
-class when each labelling is a priori equally likely; ``"max"`` keeps the best variant (the
-mixture minus at most ``log K``), ``"representative"`` scores the stored labelling only.
+different poses. The state's score is the evidence of its best variant (``symmetry="max"``,
+default): states that the observations cannot tell apart then tie exactly. The alternative
+``"logsumexp"`` is the mixture evidence ``log (1/K) sum_k p(y | variant_k)`` (each labelling a
+priori equally likely); it is never below the max minus ``log K``, but it also separates states
+by how many of their variants fit, a prior effect: on the chair with 30% of parts hidden (an
+unseen beam fits either way round) it ranked another state above the true one by exactly
+``log 2`` in 30% of frames (``factorasm bench identify``), where the max ties them.
+``"representative"`` scores the stored labelling only.
 
 Backends: ``"fast"``, the batched closed form (rigid joints, Gaussian noise, no per-frame
 covariances); ``"gtsam"``, Levenberg-Marquardt on a GTSAM graph per frame and component;
@@ -55,7 +59,7 @@ class PoseGraphFactor(Factor):
     ``"compliant"`` (then ``joint_sigma_rot_deg`` / ``joint_sigma_trans_m``); ``robust``
     ``"none"``, ``"huber"`` or ``"cauchy"`` with ``robust_k`` (default 1.345 / 2.3849, in
     whitened units); ``prior_volume_m3``, the translation volume of a free body's uniform prior;
-    ``symmetry`` ``"logsumexp"``, ``"max"`` or ``"representative"``; ``backend`` ``"auto"``,
+    ``symmetry`` ``"max"``, ``"logsumexp"`` or ``"representative"``; ``backend`` ``"auto"``,
     ``"fast"`` or ``"gtsam"``.
     """
 
@@ -68,7 +72,7 @@ class PoseGraphFactor(Factor):
     robust: str = "none"
     robust_k: float | None = None
     prior_volume_m3: float = 8.0
-    symmetry: str = "logsumexp"
+    symmetry: str = "max"
     backend: str = "auto"
     use_covariance: bool = True
 
@@ -77,7 +81,7 @@ class PoseGraphFactor(Factor):
             setattr(self, field, check_positive(getattr(self, field), field))
         check_choice(self.joints, "joints", ("rigid", "compliant"))
         check_choice(self.robust, "robust", ("none", "huber", "cauchy"))
-        check_choice(self.symmetry, "symmetry", ("logsumexp", "max", "representative"))
+        check_choice(self.symmetry, "symmetry", ("max", "logsumexp", "representative"))
         check_choice(self.backend, "backend", ("auto", "fast", "gtsam"))
         check_choice(self.use_covariance, "use_covariance", (True, False))
         if self.robust_k is not None:

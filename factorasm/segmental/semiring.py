@@ -9,56 +9,35 @@ arg-max of the few cells on the path (see ``SemiMarkovCRF.decode_segments``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
 
-class LogSemiring:
-    """``plus`` = log-sum-exp, computed as ``m + log(sum(exp(x - m)))`` with ``m = max(x)``."""
+@dataclass(frozen=True)
+class Semiring:
+    """``plus(a, b)`` elementwise, ``accumulate(x, axis)`` its running reduction, ``sum(x,
+    axis)`` its reduction (``times`` is always +)."""
 
-    name = "log"
-
-    @staticmethod
-    def plus(a: Array, b: Array) -> Array:
-        """Elementwise ``log(exp(a) + exp(b))`` (``-inf`` with ``-inf`` gives ``-inf``)."""
-        return np.logaddexp(a, b)
-
-    @staticmethod
-    def accumulate(x: Array, axis: int) -> Array:
-        """Running log-sum-exp along ``axis`` (``np.logaddexp.accumulate``)."""
-        return np.logaddexp.accumulate(x, axis=axis)
-
-    @staticmethod
-    def sum(x: Array, axis: int) -> Array:
-        """log-sum-exp along ``axis``; all ``-inf`` gives ``-inf`` (no warning, no NaN)."""
-        peak = np.max(x, axis=axis, keepdims=True)
-        safe = np.where(np.isfinite(peak), peak, 0.0)
-        with np.errstate(divide="ignore"):
-            total = np.log(np.sum(np.exp(x - safe), axis=axis, keepdims=True)) + safe
-        return np.squeeze(np.where(np.isfinite(peak), total, peak), axis=axis)
+    name: str
+    plus: Callable[[Array, Array], Array]
+    accumulate: Callable[..., Array]
+    sum: Callable[..., Array]
 
 
-class MaxSemiring:
-    """``plus`` = max (the Viterbi semiring)."""
-
-    name = "max"
-
-    @staticmethod
-    def plus(a: Array, b: Array) -> Array:
-        """Elementwise maximum."""
-        return np.maximum(a, b)
-
-    @staticmethod
-    def accumulate(x: Array, axis: int) -> Array:
-        """Running maximum along ``axis``."""
-        return np.maximum.accumulate(x, axis=axis)
-
-    @staticmethod
-    def sum(x: Array, axis: int) -> Array:
-        """Maximum along ``axis``."""
-        return np.max(x, axis=axis)
+def _log_sum_exp(x: Array, axis: int) -> Array:
+    """log-sum-exp along ``axis`` as ``m + log(sum(exp(x - m)))``; all ``-inf`` gives ``-inf``."""
+    peak = np.max(x, axis=axis, keepdims=True)
+    safe = np.where(np.isfinite(peak), peak, 0.0)
+    with np.errstate(divide="ignore"):
+        total = np.log(np.sum(np.exp(x - safe), axis=axis, keepdims=True)) + safe
+    return np.squeeze(np.where(np.isfinite(peak), total, peak), axis=axis)
 
 
-Semiring = type[LogSemiring] | type[MaxSemiring]
+LogSemiring = Semiring("log", np.logaddexp, lambda x, axis: np.logaddexp.accumulate(x, axis=axis), _log_sum_exp)
+MaxSemiring = Semiring("max", np.maximum, lambda x, axis: np.maximum.accumulate(x, axis=axis),
+                       lambda x, axis: np.max(x, axis=axis))
