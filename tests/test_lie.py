@@ -15,7 +15,7 @@ from factorasm.geometry.lie import (
     closest_rotation,
     inverse,
     se3_exp,
-    se3_left_jacobian_inverse,
+    left_jacobian_inverse_adjoint,
     se3_log,
     so3_exp,
 )
@@ -43,10 +43,10 @@ def test_adjoint_moves_a_right_perturbation_to_the_left():
 
 def test_left_jacobian_inverse_linearises_the_composition():
     rng = np.random.default_rng(1)
-    xi = rng.normal(size=6) * 0.1
+    xi, pose = rng.normal(size=6) * 0.1, se3_exp(rng.normal(size=6))
     a = rng.normal(size=6) * 1e-6
-    expected = se3_log(se3_exp(a) @ se3_exp(xi)) - xi
-    np.testing.assert_allclose(se3_left_jacobian_inverse(xi) @ a, expected, atol=1e-12)
+    expected = se3_log(se3_exp(adjoint(pose) @ a) @ se3_exp(xi)) - xi
+    np.testing.assert_allclose(left_jacobian_inverse_adjoint(xi, pose) @ a, expected, rtol=1e-6, atol=1e-13)
 
 
 @given(st.integers(0, 2**32 - 1), st.floats(0.0, 2.0))

@@ -34,14 +34,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.geometry.lie import (
-    adjoint,
-    closest_rotation,
-    inverse,
-    se3_exp,
-    se3_left_jacobian_inverse,
-    se3_log,
-)
+from factorasm.geometry.lie import closest_rotation, inverse, left_jacobian_inverse_adjoint, se3_exp, se3_log
 
 Array = NDArray[np.float64]
 SO3_VOLUME = 8.0 * np.pi**2
@@ -99,14 +92,14 @@ def rigid_component_evidence(
     refine it further, which matters only for hypotheses that fit badly anyway."""
     seen = observed.any(axis=-1)
     pose = procrustes_start(offsets, poses, observed, info)
-    adjoints = adjoint(inverse(offsets))  # A_p = Ad(T_p^-1)
+    inverse_offsets = inverse(offsets)  # T_p^-1, whose adjoint is A_p
     weights = observed[..., None] * info  # (..., n, 6)
     for _ in range(gauss_newton_steps):
-        residual, jacobian = _linearise(pose, offsets, poses, adjoints)
+        residual, jacobian = _linearise(pose, inverse_offsets, poses)
         hessian = _hessian(jacobian, weights, seen)
         gradient = -(np.swapaxes(jacobian, -1, -2) @ (weights * residual)[..., None])[..., 0].sum(axis=-2)
         pose = pose @ se3_exp(np.linalg.solve(hessian, gradient[..., None])[..., 0])
-    residual, jacobian = _linearise(pose, offsets, poses, adjoints)
+    residual, jacobian = _linearise(pose, inverse_offsets, poses)
     energy = 0.5 * (weights * residual**2).sum(axis=(-1, -2))
     normaliser = 0.5 * (observed * (6 * LOG_2PI - np.log(info).sum(axis=-1))).sum(axis=-1)
     log_det = np.linalg.slogdet(_hessian(jacobian, weights, seen))[1]
@@ -114,12 +107,11 @@ def rigid_component_evidence(
     return np.where(seen, evidence, 0.0), pose
 
 
-def _linearise(pose: Array, offsets: Array, poses: Array, adjoints: Array) -> tuple[Array, Array]:
+def _linearise(pose: Array, inverse_offsets: Array, poses: Array) -> tuple[Array, Array]:
     """Residuals (..., n, 6) ``r_p = Log((X T_p)^-1 y_p)`` and their Jacobians (..., n, 6, 6)
     ``d r_p / d delta = -J_l^-1(r_p) Ad(T_p^-1)`` for ``X -> X Exp(delta)``."""
-    # (X T_p)^-1 y_p = T_p^-1 (X^-1 y_p)
-    residual = se3_log(inverse(offsets) @ (inverse(pose)[..., None, :, :] @ poses))
-    return residual, -se3_left_jacobian_inverse(residual) @ adjoints
+    residual = se3_log(inverse_offsets @ (inverse(pose)[..., None, :, :] @ poses))
+    return residual, -left_jacobian_inverse_adjoint(residual, inverse_offsets)
 
 
 def _hessian(jacobian: Array, weights: Array, seen: NDArray[np.bool_]) -> Array:

@@ -139,13 +139,29 @@ def ad(xi: ArrayLike) -> Array:
     return out
 
 
-def se3_left_jacobian_inverse(xi: ArrayLike) -> Array:
-    """(..., 6, 6) ``J_l^-1(xi) = sum_n B_n / n! ad_xi^n`` (Barfoot 2017, eq. 7.95), to the
-    ``ad^2`` term: ``Log(Exp(a) Exp(xi)) = xi + J_l^-1(xi) a + O(a^2)``. The next term is
-    ``ad^4 / 720``, so the truncation is within ``|xi|^4 / 720`` (1.4e-7 at |xi| = 0.1)."""
-    a = ad(xi)
-    out = a @ a / 12.0 - 0.5 * a
-    out[..., range(6), range(6)] += 1.0
+def left_jacobian_inverse_adjoint(xi: ArrayLike, pose: ArrayLike) -> Array:
+    """(..., 6, 6) ``J_l^-1(xi) Ad(pose)`` with ``J_l^-1(xi) = sum_n B_n / n! ad_xi^n`` (Barfoot
+    2017, eq. 7.95) to the ``ad^2`` term: ``Log(Exp(a) Exp(xi)) = xi + J_l^-1(xi) a + O(a^2)``.
+    The next term is ``ad^4 / 720``, within ``|xi|^4 / 720`` (1.4e-7 at |xi| = 0.1).
+
+    Formed from 3x3 blocks: with ``W = omega^``, ``V = v^``, ``Ad = [[R, 0], [P, R]]``,
+    ``J = I - W/2 + W^2/12`` and ``Q = -V/2 + (V W + W V)/12``, the product is
+    ``[[J R, 0], [J P + Q R, J R]]``.
+    """
+    xi = np.asarray(xi, dtype=np.float64)
+    pose = np.asarray(pose, dtype=np.float64)
+    omega, v = xi[..., :3], xi[..., 3:]
+    # W^2 = w w^T - |w|^2 I and V W + W V = w v^T + v w^T - 2 (w . v) I (a^ b^ = b a^T - (a . b) I).
+    so3 = (omega[..., :, None] * omega[..., None, :]) / 12.0 - 0.5 * skew(omega)
+    so3[..., range(3), range(3)] += 1.0 - (omega**2).sum(axis=-1)[..., None] / 12.0
+    mixed = (omega[..., :, None] * v[..., None, :] + v[..., :, None] * omega[..., None, :]) / 12.0 - 0.5 * skew(v)
+    mixed[..., range(3), range(3)] -= (omega * v).sum(axis=-1)[..., None] / 6.0
+    rotation = pose[..., :3, :3]
+    lower = skew(pose[..., :3, 3]) @ rotation
+    out = np.zeros((*np.broadcast_shapes(xi.shape[:-1], pose.shape[:-2]), 6, 6))
+    out[..., :3, :3] = so3 @ rotation
+    out[..., 3:, 3:] = out[..., :3, :3]
+    out[..., 3:, :3] = so3 @ lower + mixed @ rotation
     return out
 
 
