@@ -14,8 +14,8 @@ from factorasm.geometry.lie import (
     chordal_mean,
     closest_rotation,
     inverse,
-    se3_exp,
     left_jacobian_inverse_adjoint,
+    se3_exp,
     se3_log,
     so3_exp,
 )
