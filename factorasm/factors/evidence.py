@@ -34,7 +34,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.geometry.lie import closest_rotation, inverse, left_jacobian_inverse_adjoint, se3_exp, se3_log
+from factorasm.geometry.lie import (
+    ad,
+    adjoint,
+    closest_rotation,
+    inverse,
+    left_jacobian_inverse_adjoint,
+    se3_log,
+)
 
 Array = NDArray[np.float64]
 SO3_VOLUME = 8.0 * np.pi**2
@@ -81,42 +88,69 @@ def procrustes_start(offsets: Array, poses: Array, observed: NDArray[np.bool_], 
 
 def rigid_component_evidence(
     offsets: Array, poses: Array, observed: NDArray[np.bool_], info: Array, log_volume: float,
-    gauss_newton_steps: int = 0,
-) -> tuple[Array, Array]:
-    """(...,) log-evidence of a batch of rigid-component problems (module docstring) and their
-    (..., 4, 4) optima; arrays as in :func:`procrustes_start` (``offsets`` may be (C, 1, n, 4, 4)
-    against poses (C, T, n, 4, 4): the per-component products are then formed once).
+) -> Array:
+    """(C, T) log-evidence (module docstring) of C same-size components over T frames:
+    ``offsets`` (C, 1, n, 4, 4) ``T_root_p``, ``poses`` (C, T, n, 4, 4), ``observed`` (C, T, n),
+    ``info`` (6,) the diagonal information of every part's observation noise.
 
-    The Procrustes start is within about 1e-5 (in log-evidence) of the optimum when residuals
-    are at noise level (measured against GTSAM's Levenberg-Marquardt); ``gauss_newton_steps``
-    refine it further, which matters only for hypotheses that fit badly anyway."""
-    seen = observed.any(axis=-1)
+    The optimum is the Procrustes start: at noise-level residuals it is within about 1e-5 of
+    GTSAM's Levenberg-Marquardt optimum in log-evidence (measured). The Hessian with GTSAM's
+    Jacobians ``J_p = -J_l^-1(r_p) A_p`` (``A_p = Ad(T_p^-1)``) is ``H0 + O(r)`` with
+    ``H0 = sum_p A_p^T W_p A_p``, and since ``J_l^-1 = I - ad/2 + O(ad^2)``,
+
+        log|H| = log|H0| - sum_p tr(G_p W_p ad(r_p)) + O(r^2),   G_p = A_p H0^-1 A_p^T.
+
+    ``H0`` and the correction's coefficients depend only on the component and on which of its
+    parts are seen, so they are formed once per such pattern, not per frame; per frame and part
+    only the residual remains. The ``O(r^2)`` left out is about 3e-3 in ``log|H|`` at 2 degrees
+    and 1 cm of noise, so where the fit is plausible (whitened energy at most
+    ``EXACT_HESSIAN_BELOW`` per seen part, about 17 noise sigmas) ``log|H|`` is computed exactly
+    from the Jacobians; beyond, the misfit's energy dwarfs that error.
+    """
     pose = procrustes_start(offsets, poses, observed, info)
-    inverse_offsets = inverse(offsets)  # T_p^-1, whose adjoint is A_p
-    weights = observed[..., None] * info  # (..., n, 6)
-    for _ in range(gauss_newton_steps):
-        residual, jacobian = _linearise(pose, inverse_offsets, poses)
-        hessian = _hessian(jacobian, weights, seen)
-        gradient = -(np.swapaxes(jacobian, -1, -2) @ (weights * residual)[..., None])[..., 0].sum(axis=-2)
-        pose = pose @ se3_exp(np.linalg.solve(hessian, gradient[..., None])[..., 0])
-    residual, jacobian = _linearise(pose, inverse_offsets, poses)
+    residual = se3_log(inverse(offsets) @ (inverse(pose)[..., None, :, :] @ poses))  # r_p, (C, T, n, 6)
+    weights = observed[..., None] * info
     energy = 0.5 * (weights * residual**2).sum(axis=(-1, -2))
-    normaliser = 0.5 * (observed * (6 * LOG_2PI - np.log(info).sum(axis=-1))).sum(axis=-1)
-    log_det = np.linalg.slogdet(_hessian(jacobian, weights, seen))[1]
+    pattern_of, component, seen_parts = _patterns(observed)
+    adjoints = adjoint(inverse(offsets[:, 0]))[component]  # (U, n, 6, 6)
+    pattern_weights = seen_parts[..., None] * info  # (U, n, 6)
+    stacked = adjoints.reshape(len(component), -1, 6)
+    hessian = np.swapaxes(stacked, -1, -2) @ (pattern_weights.reshape(len(component), -1, 1) * stacked)
+    hessian[~seen_parts.any(axis=1)] = np.eye(6)
+    spread = adjoints @ np.linalg.inv(hessian)[:, None] @ np.swapaxes(adjoints, -1, -2)  # G_p
+    coefficients = np.einsum("unij,unj,kji->unk", spread, pattern_weights, _AD_BASIS)  # tr(G_p W_p ad(e_k))
+    correction = (coefficients[pattern_of] * residual).sum(axis=(-1, -2))
+    log_det = np.linalg.slogdet(hessian)[1][pattern_of] - correction
+    plausible = observed.any(axis=-1) & (energy <= EXACT_HESSIAN_BELOW * observed.sum(axis=-1))
+    if plausible.any():
+        which = np.nonzero(plausible)
+        jacobian = -left_jacobian_inverse_adjoint(residual[which], inverse(offsets[which[0], 0]))
+        stacked = jacobian.reshape(len(which[0]), -1, 6)
+        exact = np.swapaxes(stacked, -1, -2) @ (weights[which].reshape(len(which[0]), -1, 1) * stacked)
+        log_det[which] = np.linalg.slogdet(exact)[1]
+    normaliser = 0.5 * observed.sum(axis=-1) * (6 * LOG_2PI - np.log(info).sum())
     evidence = -log_volume - energy - normaliser + 3.0 * LOG_2PI - 0.5 * log_det
-    return np.where(seen, evidence, 0.0), pose
+    return np.where(observed.any(axis=-1), evidence, 0.0)
 
 
-def _linearise(pose: Array, inverse_offsets: Array, poses: Array) -> tuple[Array, Array]:
-    """Residuals (..., n, 6) ``r_p = Log((X T_p)^-1 y_p)`` and their Jacobians (..., n, 6, 6)
-    ``d r_p / d delta = -J_l^-1(r_p) Ad(T_p^-1)`` for ``X -> X Exp(delta)``."""
-    residual = se3_log(inverse_offsets @ (inverse(pose)[..., None, :, :] @ poses))
-    return residual, -left_jacobian_inverse_adjoint(residual, inverse_offsets)
+EXACT_HESSIAN_BELOW = 150.0
+"""Whitened energy per seen part below which the Hessian is formed from exact Jacobians."""
 
 
-def _hessian(jacobian: Array, weights: Array, seen: NDArray[np.bool_]) -> Array:
-    """(..., 6, 6) ``sum_p J_p^T W_p J_p`` (identity where nothing is seen)."""
-    stacked = jacobian.reshape(*jacobian.shape[:-3], -1, 6)  # (..., 6n, 6)
-    hessian = np.swapaxes(stacked, -1, -2) @ (weights.reshape(*weights.shape[:-2], -1, 1) * stacked)
-    hessian[~seen] = np.eye(6)
-    return hessian
+def _patterns(observed: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
+    """The distinct (component, seen parts) pairs of a (C, T, n) mask: the (C, T) index of each
+    frame's pair, and per pair its component (U,) and seen parts (U, n)."""
+    num_components, num_frames, size = observed.shape
+    rows = np.concatenate([np.repeat(np.arange(num_components), num_frames)[:, None],
+                           observed.reshape(-1, size)], axis=1).astype(np.int64)
+    if size < 62:  # one integer key per row: component * 2^n + bit pattern
+        keys = rows[:, 0] << size | (rows[:, 1:] << np.arange(size)).sum(axis=1)
+        _, first, pattern_of = np.unique(keys, return_index=True, return_inverse=True)
+        chosen = rows[first]
+    else:
+        chosen, pattern_of = np.unique(rows, axis=0, return_inverse=True)
+    return pattern_of.reshape(num_components, num_frames), chosen[:, 0], chosen[:, 1:].astype(bool)
+
+
+_AD_BASIS = ad(np.eye(6))
+"""(6, 6, 6): ``ad(e_k)``, so that ``ad(r) = sum_k r_k _AD_BASIS[k]``."""

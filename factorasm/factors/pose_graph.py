@@ -183,7 +183,7 @@ class PoseGraphFactor(Factor):
                 chunk = members[first:first + step]
                 offsets, poses, seen, covariance, info = self._inputs([c for _, c in chunk], obs)
                 if backend == "fast":
-                    values = rigid_component_evidence(offsets, poses, seen, info, log_volume)[0]
+                    values = rigid_component_evidence(offsets, poses, seen, info, log_volume)
                 else:
                     starts = procrustes_start(offsets, poses, seen, info)
                     values = [component_evidence_over_frames(
