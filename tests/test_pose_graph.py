@@ -123,3 +123,25 @@ def test_bad_parameters_name_the_parameter_and_choices(chair, build):
         PoseGraphFactor(sigma_trans_m=-1)
     with pytest.raises(FactorConfigError, match="no states"):
         PoseGraphFactor().score(simulate_pose_observations(build[:1], seed=0), [])
+
+
+def test_observation_patterns_are_grouped_exactly():
+    from factorasm.factors.evidence import _patterns
+
+    rng = np.random.default_rng(0)
+    for size in (1, 3, 9, 70):
+        observed = rng.random((4, 50, size)) < 0.7
+        index, component, seen = _patterns(observed)
+        assert (seen[index] == observed).all() and (component[index] == np.arange(4)[:, None]).all()
+        assert len(component) == len({(c, tuple(row)) for c in range(4) for row in observed[c]})
+
+
+def test_the_first_order_hessian_is_used_only_where_the_misfit_dwarfs_its_error(monkeypatch):
+    import factorasm.factors.evidence as evidence
+    from factorasm.experiments.bench import random_problem
+
+    states, obs, _ = random_problem(6, 40, 30, seed=3)
+    default = PoseGraphFactor().score(obs, states)
+    monkeypatch.setattr(evidence, "EXACT_HESSIAN_BELOW", np.inf)
+    exact = PoseGraphFactor().score(obs, states)
+    assert np.max(np.abs(default - exact) / np.maximum(1.0, np.abs(exact))) < 1e-3

@@ -121,7 +121,7 @@ def rigid_component_evidence(
     coefficients = np.einsum("unij,unj,kji->unk", spread, pattern_weights, _AD_BASIS)  # tr(G_p W_p ad(e_k))
     correction = (coefficients[pattern_of] * residual).sum(axis=(-1, -2))
     log_det = np.linalg.slogdet(hessian)[1][pattern_of] - correction
-    plausible = observed.any(axis=-1) & (energy <= EXACT_HESSIAN_BELOW * observed.sum(axis=-1))
+    plausible = observed.any(axis=-1) & (energy / np.maximum(observed.sum(axis=-1), 1) <= EXACT_HESSIAN_BELOW)
     if plausible.any():
         which = np.nonzero(plausible)
         jacobian = -left_jacobian_inverse_adjoint(residual[which], inverse(offsets[which[0], 0]))
@@ -139,17 +139,15 @@ EXACT_HESSIAN_BELOW = 150.0
 
 def _patterns(observed: NDArray[np.bool_]) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
     """The distinct (component, seen parts) pairs of a (C, T, n) mask: the (C, T) index of each
-    frame's pair, and per pair its component (U,) and seen parts (U, n)."""
+    frame's pair, and per pair its component (U,) and seen parts (U, n). Rows are keyed by the
+    bytes of the component index and the packed mask, so any n works."""
     num_components, num_frames, size = observed.shape
-    rows = np.concatenate([np.repeat(np.arange(num_components), num_frames)[:, None],
-                           observed.reshape(-1, size)], axis=1).astype(np.int64)
-    if size < 62:  # one integer key per row: component * 2^n + bit pattern
-        keys = rows[:, 0] << size | (rows[:, 1:] << np.arange(size)).sum(axis=1)
-        _, first, pattern_of = np.unique(keys, return_index=True, return_inverse=True)
-        chosen = rows[first]
-    else:
-        chosen, pattern_of = np.unique(rows, axis=0, return_inverse=True)
-    return pattern_of.reshape(num_components, num_frames), chosen[:, 0], chosen[:, 1:].astype(bool)
+    component = np.repeat(np.arange(num_components, dtype=np.int64), num_frames)
+    packed = np.packbits(observed.reshape(-1, size), axis=1)
+    rows = np.ascontiguousarray(np.concatenate([component[:, None].view(np.uint8), packed], axis=1))
+    keys = rows.view(np.dtype((np.void, rows.shape[1])))[:, 0]
+    _, first, pattern_of = np.unique(keys, return_index=True, return_inverse=True)
+    return pattern_of.reshape(num_components, num_frames), component[first], observed.reshape(-1, size)[first]
 
 
 _AD_BASIS = ad(np.eye(6))
