@@ -137,8 +137,8 @@ def test_observation_patterns_are_grouped_exactly():
 
 
 def test_the_first_order_hessian_is_used_only_where_the_misfit_dwarfs_its_error(monkeypatch):
-    import factorasm.factors.evidence as evidence
     from factorasm.experiments.bench import random_problem
+    from factorasm.factors import evidence
 
     states, obs, _ = random_problem(6, 40, 30, seed=3)
     default = PoseGraphFactor().score(obs, states)
