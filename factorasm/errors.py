@@ -26,12 +26,22 @@ class ModelFileError(FactorasmError, ValueError):
         super().__init__(f"{path}: key '{key}': {problem}")
 
 
-class LabelFormatError(FactorasmError, ValueError):
-    """A label file row is malformed; the message names the file, line and field."""
+class FileFormatError(FactorasmError, ValueError):
+    """A data file is malformed; the message names the file, the line (where there is one) and
+    the field or key."""
 
     def __init__(self, path: object, line: int, field: str, problem: str) -> None:
         self.path, self.line, self.field, self.problem = path, line, field, problem
-        super().__init__(f"{path}, line {line}, field '{field}': {problem}")
+        where = f", line {line}" if line else ""
+        super().__init__(f"{path}{where}, field '{field}': {problem}")
+
+
+class LabelFormatError(FileFormatError):
+    """A label file row is malformed."""
+
+
+class DatasetFormatError(FileFormatError):
+    """A dataset manifest or stream table is malformed (see the README's dataset format)."""
 
 
 class AssemblyError(FactorasmError, ValueError):

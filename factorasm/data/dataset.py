@@ -1,0 +1,359 @@
+"""The on-disk dataset format: a manifest, one folder per video, marker-pose tables, labels.
+
+::
+
+    DATASET/
+      dataset.json            the manifest (below)
+      VIDEO/                  one folder per video, named in the manifest
+        markers_CAMERA.csv    one per camera: timestamp,marker,x,y,z,qx,qy,qz,qw
+        labels.csv            start,end,action,object,target,contacts (the paper's format)
+        imu.csv               optional: timestamp and numeric columns of any name
+
+``dataset.json``::
+
+    {"format": "factorasm-dataset/1", "name": "...", "model": "path/to/model.toml",
+     "frame_rate_hz": 2.0,
+     "cameras": {"CAMERA": [x, y, z, qx, qy, qz, qw], ...},       T_world_camera
+     "markers": {"PART": {"ID": [x, y, z, qx, qy, qz, qw], ...}},  T_part_marker per marker
+     "videos": ["VIDEO", ...]}
+
+Units are metres and seconds; quaternions are (x, y, z, w), as ALVAR and scipy write them,
+and must have unit norm within 1e-3 (they are then normalised). A marker row is the pose
+``T_camera_marker`` of one detection; rows are in non-decreasing time. The model path is
+relative to the manifest unless absolute. Every problem raises
+:class:`~factorasm.errors.DatasetFormatError` (or :class:`~factorasm.errors.LabelFormatError`
+for ``labels.csv``) naming the file, the line and the field.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from factorasm.assembly import AssemblyModel, load_model
+from factorasm.assembly.labels import LabelRow, read_labels, write_labels
+from factorasm.data.observations import PoseObservations
+from factorasm.errors import DatasetFormatError, LabelFormatError
+from factorasm.geometry.fusion import fuse_pose_estimates
+from factorasm.geometry.lie import inverse
+
+FORMAT = "factorasm-dataset/1"
+MANIFEST_KEYS = ("format", "name", "model", "frame_rate_hz", "cameras", "markers", "videos")
+MARKER_COLUMNS = ("timestamp", "marker", "x", "y", "z", "qx", "qy", "qz", "qw")
+QUATERNION_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class MarkerTable:
+    """One camera's detections in file order (non-decreasing time): ``timestamp`` (K,),
+    ``marker`` (K,) ids, ``values`` (K, 7) ``x, y, z, qx, qy, qz, qw`` of ``T_camera_marker`` as
+    written (so a table written and read back is identical)."""
+
+    timestamp: NDArray[np.float64]
+    marker: NDArray[np.int64]
+    values: NDArray[np.float64]
+
+    @property
+    def poses(self) -> NDArray[np.float64]:
+        """(K, 4, 4) ``T_camera_marker`` (quaternions normalised)."""
+        poses = _poses(self.values)
+        if poses is None:
+            raise DatasetFormatError("<marker table>", 0, "qx", f"a quaternion norm is not 1 (within {QUATERNION_TOLERANCE})")
+        return poses
+
+    @classmethod
+    def from_poses(cls, timestamp: NDArray[np.float64], marker: NDArray[np.int64], poses: NDArray[np.float64]) -> MarkerTable:
+        """From (K, 4, 4) poses."""
+        return cls(np.asarray(timestamp, dtype=np.float64), np.asarray(marker, dtype=np.int64),
+                   np.array([_row(p) for p in poses]).reshape(-1, 7))
+
+
+@dataclass(frozen=True)
+class Video:
+    """One recording: its marker tables per camera, its label rows, and optional IMU columns."""
+
+    name: str
+    folder: Path
+    markers: dict[str, MarkerTable]
+    labels: list[LabelRow]
+    imu: dict[str, NDArray[np.float64]] | None = None
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """A loaded, validated dataset (see the module docstring for the files)."""
+
+    root: Path
+    name: str
+    model: AssemblyModel
+    model_path: Path
+    frame_rate_hz: float
+    cameras: dict[str, NDArray[np.float64]]
+    bundles: dict[str, dict[int, NDArray[np.float64]]]
+    videos: list[Video] = field(default_factory=list)
+
+    def part_observations(self, video: Video) -> tuple[NDArray[np.float64], PoseObservations]:
+        """The frame times (T,) of a video (every distinct detection time) and the fused part
+        poses there: each detection of a part's marker, in any camera, is one estimate
+        ``T_world_camera T_camera_marker inv(T_part_marker)`` (:mod:`factorasm.geometry.fusion`)."""
+        owner = {marker: part for part, markers in self.bundles.items() for marker in markers}
+        parts = list(self.model.part_names)
+        times = np.unique(np.concatenate([t.timestamp for t in video.markers.values()] or [np.zeros(0)]))
+        per_part: list[list[tuple[NDArray[np.intp], NDArray[np.float64]]]] = [[] for _ in parts]
+        for camera, table in video.markers.items():
+            frame = np.searchsorted(times, table.timestamp)
+            for marker in np.unique(table.marker):
+                rows = table.marker == marker
+                part = owner[int(marker)]
+                estimate = self.cameras[camera] @ table.poses[rows] @ inverse(self.bundles[part][int(marker)])
+                per_part[parts.index(part)].append((frame[rows], estimate))
+        poses = np.tile(np.eye(4), (len(times), len(parts), 1, 1))
+        observed = np.zeros((len(times), len(parts)), dtype=bool)
+        for k, estimates in enumerate(per_part):
+            if not estimates:
+                continue
+            slots = np.zeros(len(times), dtype=np.intp)
+            width = max(np.bincount(f, minlength=len(times)).max() for f, _ in estimates) * len(estimates)
+            stacked = np.tile(np.eye(4), (len(times), width, 1, 1))
+            valid = np.zeros((len(times), width), dtype=bool)
+            for frames, estimate in estimates:
+                for f, pose in zip(frames, estimate):
+                    stacked[f, slots[f]], valid[f, slots[f]] = pose, True
+                    slots[f] += 1
+            fused = fuse_pose_estimates(stacked, valid)
+            poses[:, k], observed[:, k] = fused.poses, fused.observed
+        return times, PoseObservations.create(parts, poses, observed)
+
+
+# --------------------------------------------------------------------------------- loading
+def load_dataset(root: str | Path) -> Dataset:
+    """Read and validate a dataset folder (see the module docstring)."""
+    root = Path(root)
+    manifest_path = root / "dataset.json"
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except FileNotFoundError:
+        raise DatasetFormatError(manifest_path, 0, "(file)", "no such file") from None
+    except json.JSONDecodeError as error:
+        raise DatasetFormatError(manifest_path, error.lineno, "(syntax)", error.msg) from None
+    reader = _Manifest(manifest_path)
+    reader.keys(manifest)
+    if manifest["format"] != FORMAT:
+        raise reader.fail("format", f"unsupported format {manifest['format']!r}; this reader reads {FORMAT!r}")
+    name = reader.string(manifest["name"], "name")
+    model_path = Path(reader.string(manifest["model"], "model"))
+    model_path = model_path if model_path.is_absolute() else (root / model_path).resolve()
+    model = load_model(model_path)
+    rate = manifest["frame_rate_hz"]
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
+        raise reader.fail("frame_rate_hz", f"must be a number > 0, got {rate!r}")
+    cameras = {reader.string(c, "cameras"): reader.pose(p, f"cameras.{c}") for c, p in reader.table(manifest["cameras"], "cameras").items()}
+    if not cameras:
+        raise reader.fail("cameras", "must name at least one camera")
+    bundles = _bundles(reader, manifest["markers"], model)
+    videos = manifest["videos"]
+    if not isinstance(videos, list) or not all(isinstance(v, str) and v for v in videos) or len(set(videos)) != len(videos):
+        raise reader.fail("videos", f"must be a list of distinct folder names, got {videos!r}")
+    dataset = Dataset(root, name, model, model_path, float(rate), cameras, bundles)
+    dataset.videos.extend(_load_video(dataset, root / video, video) for video in videos)
+    return dataset
+
+
+class _Manifest:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, key: str, problem: str) -> DatasetFormatError:
+        return DatasetFormatError(self.path, 0, key, problem)
+
+    def keys(self, manifest: Any) -> None:
+        if not isinstance(manifest, dict):
+            raise self.fail("(top)", "must be a JSON object")
+        for key in manifest:
+            if key not in MANIFEST_KEYS:
+                raise self.fail(key, f"unknown key; valid keys: {', '.join(MANIFEST_KEYS)}")
+        for key in MANIFEST_KEYS:
+            if key not in manifest:
+                raise self.fail(key, "is required")
+
+    def string(self, value: Any, key: str) -> str:
+        if not isinstance(value, str) or not value:
+            raise self.fail(key, f"must be a non-empty string, got {value!r}")
+        return value
+
+    def table(self, value: Any, key: str) -> Mapping[str, Any]:
+        if not isinstance(value, dict):
+            raise self.fail(key, f"must be an object, got {type(value).__name__}")
+        return value
+
+    def pose(self, value: Any, key: str) -> NDArray[np.float64]:
+        if not (isinstance(value, list) and len(value) == 7 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+            raise self.fail(key, f"must be [x, y, z, qx, qy, qz, qw] (7 finite numbers), got {value!r}")
+        pose = _poses(np.asarray([value], dtype=np.float64))
+        if pose is None:
+            raise self.fail(key, f"quaternion norm is not 1 (within {QUATERNION_TOLERANCE})")
+        return pose[0]
+
+
+def _bundles(reader: _Manifest, value: Any, model: AssemblyModel) -> dict[str, dict[int, NDArray[np.float64]]]:
+    bundles: dict[str, dict[int, NDArray[np.float64]]] = {}
+    seen: dict[int, str] = {}
+    for part, markers in reader.table(value, "markers").items():
+        if part not in model.part_index:
+            raise reader.fail(f"markers.{part}", f"unknown part; the model '{model.name}' has {', '.join(model.part_names)}")
+        bundle = {}
+        for marker, pose in reader.table(markers, f"markers.{part}").items():
+            key = f"markers.{part}.{marker}"
+            if not marker.isdigit():
+                raise reader.fail(key, "marker ids must be non-negative integers")
+            if int(marker) in seen:
+                raise reader.fail(key, f"marker {marker} is already on part '{seen[int(marker)]}'")
+            seen[int(marker)] = part
+            bundle[int(marker)] = reader.pose(pose, key)
+        bundles[part] = bundle
+    return bundles
+
+
+def _poses(values: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """(K, 4, 4) from (K, 7) ``x, y, z, qx, qy, qz, qw``; None if a quaternion is not unit."""
+    norm = np.linalg.norm(values[:, 3:], axis=1)
+    if (np.abs(norm - 1.0) > QUATERNION_TOLERANCE).any():
+        return None
+    poses = np.tile(np.eye(4), (len(values), 1, 1))
+    poses[:, :3, :3] = Rotation.from_quat(values[:, 3:] / norm[:, None]).as_matrix()
+    poses[:, :3, 3] = values[:, :3]
+    return poses
+
+
+def _load_video(dataset: Dataset, folder: Path, name: str) -> Video:
+    if not folder.is_dir():
+        raise DatasetFormatError(dataset.root / "dataset.json", 0, "videos", f"no folder {folder}")
+    markers = {}
+    owners = {m for bundle in dataset.bundles.values() for m in bundle}
+    for camera in dataset.cameras:
+        path = folder / f"markers_{camera}.csv"
+        if path.exists():
+            markers[camera] = _read_markers(path, owners)
+    unexpected = sorted(p.name for p in folder.glob("markers_*.csv") if p.stem[len("markers_"):] not in dataset.cameras)
+    if unexpected:
+        raise DatasetFormatError(folder / unexpected[0], 0, "(file)",
+                                 f"no camera of that name in the manifest; cameras: {', '.join(dataset.cameras)}")
+    labels_path = folder / "labels.csv"
+    if not labels_path.exists():
+        raise LabelFormatError(labels_path, 0, "(file)", "no such file")
+    labels = read_labels(labels_path, dataset.model)
+    _check_intervals(labels_path, labels)
+    imu_path = folder / "imu.csv"
+    imu = _read_table(imu_path) if imu_path.exists() else None
+    return Video(name, folder, markers, labels, imu)
+
+
+def _read_markers(path: Path, owners: set[int]) -> MarkerTable:
+    columns = _read_table(path, MARKER_COLUMNS)
+    marker = columns["marker"]
+    line_of = np.arange(len(marker)) + 2
+    whole = marker == np.round(marker)
+    if not whole.all():
+        raise DatasetFormatError(path, int(line_of[~whole][0]), "marker", "must be an integer id")
+    unknown = ~np.isin(marker, list(owners))
+    if unknown.any():
+        raise DatasetFormatError(path, int(line_of[unknown][0]), "marker",
+                                 f"marker {int(marker[unknown][0])} is on no part; known ids: {sorted(owners)}")
+    values = np.stack([columns[c] for c in MARKER_COLUMNS[2:]], axis=1)
+    norm = np.linalg.norm(values[:, 3:], axis=1)
+    bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_TOLERANCE)
+    if bad.size:
+        raise DatasetFormatError(path, int(line_of[bad[0]]), "qx",
+                                 f"quaternion norm {norm[bad[0]]:.6g} is not 1 (within {QUATERNION_TOLERANCE})")
+    return MarkerTable(columns["timestamp"], marker.astype(np.int64), values)
+
+
+def _read_table(path: Path, required: Sequence[str] = ("timestamp",)) -> dict[str, NDArray[np.float64]]:
+    """Numeric CSV columns by name; every row complete and finite, timestamps non-decreasing."""
+    with path.open(newline="") as handle:
+        reader = csv.reader(handle)
+        header = [h.strip() for h in next(reader, [])]
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise DatasetFormatError(path, 1, "header", f"missing column(s) {', '.join(missing)}; expected {','.join(required)}")
+        rows = []
+        for record in reader:
+            line = reader.line_num
+            if not any(f.strip() for f in record):
+                continue
+            if len(record) != len(header):
+                raise DatasetFormatError(path, line, "(row)", f"has {len(record)} fields, the header has {len(header)}")
+            values = []
+            for name, text in zip(header, record):
+                try:
+                    value = float(text)
+                except ValueError:
+                    raise DatasetFormatError(path, line, name, f"not a number: {text.strip()!r}") from None
+                if not math.isfinite(value):
+                    raise DatasetFormatError(path, line, name, f"must be finite, got {text.strip()!r}")
+                values.append(value)
+            rows.append(values)
+    table = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
+    timestamp = table[:, header.index("timestamp")]
+    backwards = np.flatnonzero(np.diff(timestamp) < 0)
+    if backwards.size:
+        k = int(backwards[0]) + 1
+        raise DatasetFormatError(path, k + 2, "timestamp",
+                                 f"time goes back from {timestamp[k - 1]} to {timestamp[k]}: rows must be in time order")
+    return {name: table[:, i] for i, name in enumerate(header)}
+
+
+def _check_intervals(path: Path, rows: Sequence[LabelRow]) -> None:
+    """Actions may share an interval (one row per edge) but distinct ones must not overlap."""
+    intervals = sorted({(r.start, r.end): r for r in rows}.values(), key=lambda r: (r.start, r.end))
+    for previous, current in itertools.pairwise(intervals):
+        if current.start < previous.end:
+            raise LabelFormatError(path, current.line, "start",
+                                   f"[{current.start}, {current.end}] overlaps the action of line {previous.line} "
+                                   f"[{previous.start}, {previous.end}]")
+
+
+# --------------------------------------------------------------------------------- writing
+def write_dataset(root: str | Path, name: str, model_path: str | Path, frame_rate_hz: float,
+                  cameras: Mapping[str, NDArray[np.float64]], bundles: Mapping[str, Mapping[int, NDArray[np.float64]]],
+                  videos: Mapping[str, tuple[Mapping[str, MarkerTable], Sequence[LabelRow]]]) -> Path:
+    """Write a dataset folder in the format above and return its root. ``videos`` maps a name
+    to (marker tables per camera, label rows). Floats are written as Python's ``repr`` (the
+    shortest string that reads back to the same float), so loading gives back the same arrays."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    model_path = Path(model_path).resolve()
+    manifest = {
+        "format": FORMAT, "name": name, "model": str(model_path), "frame_rate_hz": frame_rate_hz,
+        "cameras": {c: _row(p) for c, p in cameras.items()},
+        "markers": {part: {str(m): _row(p) for m, p in markers.items()} for part, markers in bundles.items()},
+        "videos": list(videos),
+    }
+    (root / "dataset.json").write_text(json.dumps(manifest, indent=1))
+    for video, (tables, labels) in videos.items():
+        folder = root / video
+        folder.mkdir(exist_ok=True)
+        for camera, table in tables.items():
+            with (folder / f"markers_{camera}.csv").open("w", newline="") as handle:
+                writer = csv.writer(handle)
+                writer.writerow(MARKER_COLUMNS)
+                for t, m, values in zip(table.timestamp, table.marker, table.values):
+                    writer.writerow([repr(float(t)), int(m), *(repr(float(v)) for v in values)])
+        write_labels(folder / "labels.csv", labels)
+    return root
+
+
+def _row(pose: NDArray[np.float64]) -> list[float]:
+    """``[x, y, z, qx, qy, qz, qw]`` of a (4, 4) pose."""
+    return [*map(float, pose[:3, 3]), *map(float, Rotation.from_matrix(pose[:3, :3]).as_quat())]
