@@ -27,6 +27,7 @@ from factorasm.assembly.actions import Action
 from factorasm.assembly.joints import Joint
 from factorasm.assembly.model import AssemblyModel
 from factorasm.assembly.state import AssemblyState
+from factorasm.csvtables import read_records
 from factorasm.errors import AssemblyError, LabelFormatError, UnknownPartError
 
 COLUMNS = ("start", "end", "action", "object", "target", "contacts")
@@ -96,29 +97,8 @@ def read_labels(path: str | Path, model: AssemblyModel | None = None) -> list[La
     Every problem raises :class:`LabelFormatError` naming the file, line and field.
     """
     path = Path(path)
-    with path.open(newline="") as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        if header is None:
-            raise LabelFormatError(path, 1, "header", f"empty file; expected header {','.join(COLUMNS)}")
-        header = [h.strip() for h in header]
-        missing = [c for c in COLUMNS if c not in header]
-        if missing:
-            raise LabelFormatError(
-                path, 1, "header", f"missing column(s) {', '.join(missing)}; expected {','.join(COLUMNS)}"
-            )
-        column = {name: header.index(name) for name in COLUMNS}
-        rows = []
-        for record in reader:
-            line = reader.line_num
-            if not any(field.strip() for field in record):
-                continue
-            if len(record) != len(header):
-                raise LabelFormatError(
-                    path, line, "(row)", f"has {len(record)} fields, the header has {len(header)}"
-                )
-            rows.append(_parse_row(path, line, {name: record[i].strip() for name, i in column.items()}, model))
-    return rows
+    _, records = read_records(path, COLUMNS, LabelFormatError)
+    return [_parse_row(path, line, fields, model) for line, fields in records]
 
 
 def _parse_row(path: Path, line: int, fields: dict[str, str], model: AssemblyModel | None) -> LabelRow:

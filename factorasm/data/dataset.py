@@ -42,6 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from factorasm.assembly import AssemblyModel, load_model
 from factorasm.assembly.labels import LabelRow, read_labels, write_labels
+from factorasm.csvtables import read_records
 from factorasm.data.observations import PoseObservations
 from factorasm.errors import DatasetFormatError, LabelFormatError
 from factorasm.geometry.fusion import fuse_pose_estimates
@@ -250,8 +251,6 @@ def _load_video(dataset: Dataset, folder: Path, name: str) -> Video:
         raise DatasetFormatError(folder / unexpected[0], 0, "(file)",
                                  f"no camera of that name in the manifest; cameras: {', '.join(dataset.cameras)}")
     labels_path = folder / "labels.csv"
-    if not labels_path.exists():
-        raise LabelFormatError(labels_path, 0, "(file)", "no such file")
     labels = read_labels(labels_path, dataset.model)
     _check_intervals(labels_path, labels)
     imu_path = folder / "imu.csv"
@@ -281,29 +280,19 @@ def _read_markers(path: Path, owners: set[int]) -> MarkerTable:
 
 def _read_table(path: Path, required: Sequence[str] = ("timestamp",)) -> dict[str, NDArray[np.float64]]:
     """Numeric CSV columns by name; every row complete and finite, timestamps non-decreasing."""
-    with path.open(newline="") as handle:
-        reader = csv.reader(handle)
-        header = [h.strip() for h in next(reader, [])]
-        missing = [c for c in required if c not in header]
-        if missing:
-            raise DatasetFormatError(path, 1, "header", f"missing column(s) {', '.join(missing)}; expected {','.join(required)}")
-        rows = []
-        for record in reader:
-            line = reader.line_num
-            if not any(f.strip() for f in record):
-                continue
-            if len(record) != len(header):
-                raise DatasetFormatError(path, line, "(row)", f"has {len(record)} fields, the header has {len(header)}")
-            values = []
-            for name, text in zip(header, record):
-                try:
-                    value = float(text)
-                except ValueError:
-                    raise DatasetFormatError(path, line, name, f"not a number: {text.strip()!r}") from None
-                if not math.isfinite(value):
-                    raise DatasetFormatError(path, line, name, f"must be finite, got {text.strip()!r}")
-                values.append(value)
-            rows.append(values)
+    header, records = read_records(path, required, DatasetFormatError)
+    rows = []
+    for line, fields in records:
+        values = []
+        for name, text in fields.items():
+            try:
+                value = float(text)
+            except ValueError:
+                raise DatasetFormatError(path, line, name, f"not a number: {text!r}") from None
+            if not math.isfinite(value):
+                raise DatasetFormatError(path, line, name, f"must be finite, got {text!r}")
+            values.append(value)
+        rows.append(values)
     table = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
     timestamp = table[:, header.index("timestamp")]
     backwards = np.flatnonzero(np.diff(timestamp) < 0)
