@@ -103,6 +103,26 @@ def _assembly101(args: argparse.Namespace) -> int:
     return 0
 
 
+def _simulate(args: argparse.Namespace) -> int:
+    from factorasm.data.synthetic import TwinConfig, simulate_ikea_chair
+
+    knobs = dict(_knob(text) for text in args.knob)
+    try:
+        config = TwinConfig.with_knobs(knobs)
+    except ValueError as error:
+        raise FactorasmError(str(error)) from None
+    root = simulate_ikea_chair(args.out, args.seed, config)
+    print(f"wrote {2 * config.participants} videos of the {args.dataset} twin to {root} (seed {args.seed})")
+    return 0
+
+
+def _knob(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise FactorasmError(f"--knob takes NAME=VALUE, got {text!r}")
+    return name.strip(), value.strip()
+
+
 def _bench(args: argparse.Namespace) -> int:
     from factorasm.experiments.bench import bench_decode, bench_score, bench_symmetry
 
@@ -149,6 +169,14 @@ def build_parser() -> argparse.ArgumentParser:
     labels.add_argument("model", type=Path)
     labels.add_argument("labels", type=Path)
     labels.set_defaults(run=_labels)
+
+    simulate = commands.add_parser("simulate", help="write a synthetic dataset in the dataset format")
+    simulate.add_argument("dataset", choices=["ikea-chair"], help="which twin")
+    simulate.add_argument("--out", type=Path, required=True, help="folder to write (created)")
+    simulate.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
+    simulate.add_argument("--knob", action="append", default=[], metavar="NAME=VALUE",
+                          help="a difficulty knob of factorasm.data.synthetic.TwinConfig, e.g. dropout=0.3 (repeatable)")
+    simulate.set_defaults(run=_simulate)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
     bench.add_argument("name", choices=["symmetry", "decode", "score", "identify"],

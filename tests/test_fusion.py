@@ -57,3 +57,14 @@ def test_bad_estimates_are_refused_by_name():
         fuse_pose_estimates(np.eye(4)[None, None], [[True]], weights=[-1.0])
     with pytest.raises(PoseInputError, match=r"part_to_marker must be \(2, 4, 4\)"):
         part_poses_from_markers(np.tile(np.eye(4), (1, 1, 2, 1, 1)), np.ones((1, 1, 2), bool), np.eye(4)[None])
+
+
+def test_a_wild_estimate_is_dropped_before_averaging():
+    rng = np.random.default_rng(3)
+    truth = se3_exp(rng.normal(size=6))
+    estimates = np.stack([truth @ se3_exp(rng.normal(size=6) * 0.002) for _ in range(4)]
+                         + [truth @ se3_exp([0.0, 2.0, 0.0, 0.3, 0.0, 0.0])])[None]
+    plain = fuse_pose_estimates(estimates, np.ones((1, 5), bool))
+    robust = fuse_pose_estimates(estimates, np.ones((1, 5), bool), outlier_m=0.05, outlier_deg=15.0)
+    assert np.linalg.norm(plain.poses[0, :3, 3] - truth[:3, 3]) > 0.05
+    assert np.linalg.norm(robust.poses[0, :3, 3] - truth[:3, 3]) < 0.005 and robust.count[0] == 4

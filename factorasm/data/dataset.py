@@ -13,11 +13,13 @@
 
     {"format": "factorasm-dataset/1", "name": "...", "model": "path/to/model.toml",
      "frame_rate_hz": 2.0,
-     "cameras": {"CAMERA": [x, y, z, qx, qy, qz, qw], ...},       T_world_camera
+     "cameras": {"CAMERA": [x, y, z, qx, qy, qz, qw], ...},       T_world_camera (*)
      "markers": {"PART": {"ID": [x, y, z, qx, qy, qz, qw], ...}},  T_part_marker per marker
      "videos": ["VIDEO", ...]}
 
-Units are metres and seconds; quaternions are (x, y, z, w), as ALVAR and scipy write them,
+(*) For a moving rig of cameras (the paper's head-mounted pair) give ``T_rig_camera``: part
+poses then come out in the rig's frame, which is all the factors need (they compare relative
+poses, under a uniform prior on where a free body is). Units are metres and seconds; quaternions are (x, y, z, w), as ALVAR and scipy write them,
 and must have unit norm within 1e-3 (they are then normalised). A marker row is the pose
 ``T_camera_marker`` of one detection; rows are in non-decreasing time. The model path is
 relative to the manifest unless absolute. Every problem raises
@@ -75,8 +77,9 @@ class MarkerTable:
     @classmethod
     def from_poses(cls, timestamp: NDArray[np.float64], marker: NDArray[np.int64], poses: NDArray[np.float64]) -> MarkerTable:
         """From (K, 4, 4) poses."""
-        return cls(np.asarray(timestamp, dtype=np.float64), np.asarray(marker, dtype=np.int64),
-                   np.array([_row(p) for p in poses]).reshape(-1, 7))
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        values = np.concatenate([poses[:, :3, 3], Rotation.from_matrix(poses[:, :3, :3]).as_quat()], axis=1)
+        return cls(np.asarray(timestamp, dtype=np.float64), np.asarray(marker, dtype=np.int64), values)
 
 
 @dataclass(frozen=True)
@@ -103,10 +106,13 @@ class Dataset:
     bundles: dict[str, dict[int, NDArray[np.float64]]]
     videos: list[Video] = field(default_factory=list)
 
-    def part_observations(self, video: Video) -> tuple[NDArray[np.float64], PoseObservations]:
+    def part_observations(self, video: Video, outlier_m: float | None = 0.05,
+                          outlier_deg: float | None = 15.0) -> tuple[NDArray[np.float64], PoseObservations]:
         """The frame times (T,) of a video (every distinct detection time) and the fused part
         poses there: each detection of a part's marker, in any camera, is one estimate
-        ``T_world_camera T_camera_marker inv(T_part_marker)`` (:mod:`factorasm.geometry.fusion`)."""
+        ``T_world_camera T_camera_marker inv(T_part_marker)`` (:mod:`factorasm.geometry.fusion`);
+        estimates more than ``outlier_m`` or ``outlier_deg`` from the frame's medoid estimate
+        of that part are dropped (``None``: keep all)."""
         owner = {marker: part for part, markers in self.bundles.items() for marker in markers}
         parts = list(self.model.part_names)
         times = np.unique(np.concatenate([t.timestamp for t in video.markers.values()] or [np.zeros(0)]))
@@ -131,7 +137,7 @@ class Dataset:
                 for f, pose in zip(frames, estimate):
                     stacked[f, slots[f]], valid[f, slots[f]] = pose, True
                     slots[f] += 1
-            fused = fuse_pose_estimates(stacked, valid)
+            fused = fuse_pose_estimates(stacked, valid, outlier_m=outlier_m, outlier_deg=outlier_deg)
             poses[:, k], observed[:, k] = fused.poses, fused.observed
         return times, PoseObservations.create(parts, poses, observed)
 
@@ -337,8 +343,8 @@ def write_dataset(root: str | Path, name: str, model_path: str | Path, frame_rat
             with (folder / f"markers_{camera}.csv").open("w", newline="") as handle:
                 writer = csv.writer(handle)
                 writer.writerow(MARKER_COLUMNS)
-                for t, m, values in zip(table.timestamp, table.marker, table.values):
-                    writer.writerow([repr(float(t)), int(m), *(repr(float(v)) for v in values)])
+                for t, m, values in zip(table.timestamp.tolist(), table.marker.tolist(), table.values.tolist()):
+                    writer.writerow([repr(t), m, *map(repr, values)])
         write_labels(folder / "labels.csv", labels)
     return root
 

@@ -33,9 +33,16 @@ class FusedPoses(NamedTuple):
     covariance: Array
 
 
-def fuse_pose_estimates(estimates: ArrayLike, valid: ArrayLike, weights: ArrayLike | None = None) -> FusedPoses:
+def fuse_pose_estimates(estimates: ArrayLike, valid: ArrayLike, weights: ArrayLike | None = None,
+                        outlier_m: float | None = None, outlier_deg: float | None = None) -> FusedPoses:
     """Fuse (T, K, 4, 4) pose estimates, of which ``valid`` (T, K) are present, with optional
-    weights (T, K) or (K,) >= 0 (default 1). Invalid estimates may hold anything (NaN too)."""
+    weights (T, K) or (K,) >= 0 (default 1). Invalid estimates may hold anything (NaN too).
+
+    With ``outlier_m`` / ``outlier_deg``, an estimate farther than that (in position / in
+    rotation angle) from the frame's medoid estimate (the one with the least total distance to
+    the others, positions plus 1 m per radian) is dropped before averaging, so one wild
+    detection does not drag the mean; a frame with two estimates that disagree keeps the
+    first (the medoid of two is the first)."""
     poses = np.asarray(estimates, dtype=np.float64)
     present = np.asarray(valid, dtype=bool)
     if poses.ndim != 4 or poses.shape[2:] != (4, 4) or present.shape != poses.shape[:2]:
@@ -49,6 +56,8 @@ def fuse_pose_estimates(estimates: ArrayLike, valid: ArrayLike, weights: ArrayLi
         t, k = np.argwhere(bad)[0]
         raise PoseInputError(f"estimate [{t}, {k}] is marked valid but is not finite")
     clean = np.where(present[..., None, None], poses, np.eye(4))
+    if outlier_m is not None or outlier_deg is not None:
+        w = np.where(_far_from_medoid(clean, w > 0, outlier_m, outlier_deg), 0.0, w)
     total = w.sum(axis=1)
     observed = total > 0
     share = np.where(observed[:, None], w / np.where(observed, total, 1.0)[:, None], 0.0)
@@ -65,6 +74,24 @@ def fuse_pose_estimates(estimates: ArrayLike, valid: ArrayLike, weights: ArrayLi
         effective = 1.0 / (s**2).sum(axis=1)
         covariance[several] = spread / effective[:, None, None]
     return FusedPoses(fused, observed, count, covariance)
+
+
+def _far_from_medoid(poses: Array, present: NDArray[np.bool_], outlier_m: float | None,
+                     outlier_deg: float | None) -> NDArray[np.bool_]:
+    """(T, K): estimates beyond the thresholds from their frame's medoid estimate."""
+    gap_m = np.linalg.norm(poses[:, :, None, :3, 3] - poses[:, None, :, :3, 3], axis=-1)  # (T, K, K)
+    cosine = (np.einsum("tkij,tlij->tkl", poses[..., :3, :3], poses[..., :3, :3]) - 1.0) / 2.0
+    gap_rad = np.arccos(np.clip(cosine, -1.0, 1.0))
+    pair = present[:, :, None] & present[:, None, :]
+    cost = np.where(pair, gap_m + gap_rad, 0.0).sum(axis=2)
+    medoid = np.argmin(np.where(present, cost, np.inf), axis=1)
+    frames = np.arange(poses.shape[0])
+    far = np.zeros(present.shape, dtype=bool)
+    if outlier_m is not None:
+        far |= gap_m[frames, medoid] > outlier_m
+    if outlier_deg is not None:
+        far |= gap_rad[frames, medoid] > np.radians(outlier_deg)
+    return far & present
 
 
 def part_poses_from_markers(
