@@ -116,6 +116,19 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plot(args: argparse.Namespace) -> int:
+    from factorasm.data.dataset import load_dataset
+    from factorasm.experiments.plots import plot_video
+
+    dataset = load_dataset(args.data)
+    names = [v.name for v in dataset.videos]
+    if args.video not in names:
+        raise FactorasmError(f"no video {args.video!r} in {args.data}; videos: {', '.join(names)}")
+    path = plot_video(dataset, dataset.videos[names.index(args.video)], args.out)
+    print(f"wrote {path}")
+    return 0
+
+
 def _knob(text: str) -> tuple[str, str]:
     name, sep, value = text.partition("=")
     if not sep:
@@ -177,6 +190,12 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--knob", action="append", default=[], metavar="NAME=VALUE",
                           help="a difficulty knob of factorasm.data.synthetic.TwinConfig, e.g. dropout=0.3 (repeatable)")
     simulate.set_defaults(run=_simulate)
+
+    plot = commands.add_parser("plot", help="plot one video of a dataset: part positions and true segments")
+    plot.add_argument("data", type=Path, help="dataset folder")
+    plot.add_argument("--video", required=True, help="video name, e.g. p01_efficient")
+    plot.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    plot.set_defaults(run=_plot)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
     bench.add_argument("name", choices=["symmetry", "decode", "score", "identify"],

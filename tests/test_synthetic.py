@@ -93,3 +93,13 @@ def test_bad_knobs_are_refused_by_name(capsys):
     assert "dropout must be in [0, 1)" in capsys.readouterr().err
     assert main(["simulate", "ikea-chair", "--out", "/tmp/never", "--knob", "dropout"]) == 2
     assert "--knob takes NAME=VALUE" in capsys.readouterr().err
+
+
+def test_plot_writes_a_png_of_one_video(tmp_path, capsys):
+    assert main(["simulate", "ikea-chair", "--out", str(tmp_path / "twin"), "--knob", "participants=1"]) == 0
+    out = tmp_path / "figure.png"
+    assert main(["plot", str(tmp_path / "twin"), "--video", "p01_efficient", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+    assert main(["plot", str(tmp_path / "twin"), "--video", "p09_nope", "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert "no video 'p09_nope'" in error and "videos: p01_efficient, p01_youtuber" in error

@@ -67,7 +67,6 @@ class TwinConfig:
     motion_deg_per_s: float = 3.0
     marker_length_m: float = 0.08
 
-
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
