@@ -13,7 +13,7 @@ from factorasm.cli import CHAIR_BUILD
 from factorasm.data.dataset import MarkerTable, load_dataset, write_dataset
 from factorasm.data.simulated_poses import simulate_pose_observations
 from factorasm.errors import DatasetFormatError, LabelFormatError, ModelFileError
-from factorasm.geometry.lie import inverse, se3_exp
+from factorasm.geometry.lie import inverse, se3_exp, se3_log
 from tests.conftest import ROOT
 
 MODEL = ROOT / "models" / "ikea_chair.toml"
@@ -158,4 +158,47 @@ def test_manifest_errors_name_the_key_and_the_choices(written, chair):
         load_dataset(root)
     (root / "dataset.json").write_text("{")
     with pytest.raises(DatasetFormatError, match="dataset.json, line 1, field '\\(syntax\\)'"):
+        load_dataset(root)
+
+
+def test_image_streams_are_detected_at_load_time_and_imu_columns_read(tmp_path, chair):
+    import cv2
+
+    from factorasm.data.markers import render_markers
+
+    camera = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])
+    bundle = {}
+    for marker, (x, y) in zip((3, 4, 5), ((-0.12, -0.06), (0.12, -0.06), (0.0, 0.1))):
+        bundle[marker] = np.diag([1.0, -1.0, -1.0, 1.0])  # printed faces towards the camera
+        bundle[marker][:2, 3] = x, y
+    root = write_dataset(tmp_path / "images", "img", MODEL, 2.0, {"top": np.eye(4)}, {"seat": bundle},
+                         {"v": ({}, [])})
+    truth = {}
+    (root / "v" / "images_top").mkdir()
+    for k, stamp in enumerate((0.0, 0.5, 1.0)):
+        seat = se3_exp([0.2 + 0.05 * k, -0.15, 0.2, 0.02 * k, 0.01, 0.9])
+        truth[stamp] = seat
+        frame = render_markers({m: seat @ t for m, t in bundle.items()}, camera, (480, 640), 0.07)
+        cv2.imwrite(str(root / "v" / "images_top" / f"{stamp}.png"), frame)
+    (root / "v" / "imu.csv").write_text("timestamp,gyro_x,gyro_y\n0.0,0.1,0.2\n0.5,0.3,0.4\n")
+    manifest = json.loads((root / "dataset.json").read_text())
+    (root / "dataset.json").write_text(json.dumps({**manifest, "marker_length_m": 0.07, "marker_dictionary": "DICT_4X4_50"}))
+    with pytest.raises(DatasetFormatError, match="field 'intrinsics': is required with marker_length_m, marker_dictionary"):
+        load_dataset(root)
+    intrinsics = {"top": {"matrix": [800.0, 800.0, 320.0, 240.0], "distortion": [0, 0, 0, 0, 0]}}
+    (root / "dataset.json").write_text(json.dumps({**manifest, "marker_length_m": 0.07,
+                                                   "marker_dictionary": "DICT_4X4_50", "intrinsics": intrinsics}))
+    dataset = load_dataset(root)
+    video = dataset.videos[0]
+    assert sorted(set(video.markers["top"].marker.tolist())) == [3, 4, 5]
+    np.testing.assert_array_equal(video.imu["gyro_y"], [0.2, 0.4])
+    times, observations = dataset.part_observations(video)
+    np.testing.assert_allclose(times, [0.0, 0.5, 1.0])
+    for t, stamp in enumerate(times):
+        estimate = observations.poses[t, chair.part_index["seat"]]
+        assert np.linalg.norm(estimate[:3, 3] - truth[stamp][:3, 3]) < 0.01
+        assert np.degrees(np.linalg.norm(se3_log(inverse(truth[stamp]) @ estimate)[:3])) < 2.0
+    (root / "dataset.json").write_text(json.dumps({**manifest, "marker_length_m": 0.07, "marker_dictionary": "DICT_4X4_50",
+                                                   "intrinsics": {"side": intrinsics["top"]}}))
+    with pytest.raises(DatasetFormatError, match="field 'intrinsics.side': unknown camera; cameras: top"):
         load_dataset(root)

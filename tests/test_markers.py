@@ -67,7 +67,8 @@ def test_a_marker_bundle_in_two_cameras_gives_the_part_pose_within_two_degrees_a
         for world_camera in cameras:
             frame = render_markers({m: inverse(world_camera) @ part @ t for m, t in bundle.items()}, CAMERA, SIZE, 0.07)
             seen = detect_bundle_poses(frame, CAMERA, None, 0.07, {"board": bundle})
-            estimates.append(world_camera @ seen["board"])
+            assert seen["board"].markers == (7, 8, 9)
+            estimates.append(world_camera @ seen["board"].pose)
         fused = fuse_pose_estimates(np.array(estimates)[None], np.ones((1, 2), bool)).poses[0]
         rotation_deg, translation_m = errors(part, fused)
         assert rotation_deg < 2.0 and translation_m < 0.01

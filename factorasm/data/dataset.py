@@ -8,6 +8,8 @@
         markers_CAMERA.csv    one per camera: timestamp,marker,x,y,z,qx,qy,qz,qw
         labels.csv            start,end,action,object,target,contacts (the paper's format)
         imu.csv               optional: timestamp and numeric columns of any name
+        images_CAMERA/        optional, where there is no markers_CAMERA.csv: frames named
+                              by their timestamp (12.5.png); markers are detected at load time
 
 ``dataset.json``::
 
@@ -15,7 +17,9 @@
      "frame_rate_hz": 2.0,
      "cameras": {"CAMERA": [x, y, z, qx, qy, qz, qw], ...},       T_world_camera (*)
      "markers": {"PART": {"ID": [x, y, z, qx, qy, qz, qw], ...}},  T_part_marker per marker
-     "videos": ["VIDEO", ...]}
+     "videos": ["VIDEO", ...],
+     "intrinsics": {"CAMERA": {"matrix": [fx, fy, cx, cy], "distortion": [k1, k2, p1, p2, k3]}},
+     "marker_length_m": 0.08, "marker_dictionary": "DICT_4X4_50"}   the last three: for images
 
 (*) For a moving rig of cameras (the paper's head-mounted pair) give ``T_rig_camera``: part
 poses then come out in the rig's frame, which is all the factors need (they compare relative
@@ -38,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
@@ -45,6 +50,7 @@ from scipy.spatial.transform import Rotation
 from factorasm.assembly import AssemblyModel, load_model
 from factorasm.assembly.labels import LabelRow, read_labels, write_labels
 from factorasm.csvtables import read_records
+from factorasm.data.markers import DICTIONARIES, detect_bundle_poses
 from factorasm.data.observations import PoseObservations
 from factorasm.errors import DatasetFormatError, LabelFormatError
 from factorasm.geometry.fusion import fuse_pose_estimates
@@ -52,6 +58,7 @@ from factorasm.geometry.lie import inverse
 
 FORMAT = "factorasm-dataset/1"
 MANIFEST_KEYS = ("format", "name", "model", "frame_rate_hz", "cameras", "markers", "videos")
+OPTIONAL_KEYS = ("intrinsics", "marker_length_m", "marker_dictionary")
 MARKER_COLUMNS = ("timestamp", "marker", "x", "y", "z", "qx", "qy", "qz", "qw")
 QUATERNION_TOLERANCE = 1e-3
 
@@ -94,6 +101,16 @@ class Video:
 
 
 @dataclass(frozen=True)
+class Detection:
+    """What marker detection in image streams needs: per camera ``(K (3, 3), distortion (5,))``,
+    the marker side (m) and the ArUco dictionary name."""
+
+    intrinsics: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
+    marker_length_m: float
+    dictionary: str
+
+
+@dataclass(frozen=True)
 class Dataset:
     """A loaded, validated dataset (see the module docstring for the files)."""
 
@@ -105,6 +122,7 @@ class Dataset:
     cameras: dict[str, NDArray[np.float64]]
     bundles: dict[str, dict[int, NDArray[np.float64]]]
     videos: list[Video] = field(default_factory=list)
+    detection: Detection | None = None
 
     def part_observations(self, video: Video, outlier_m: float | None = 0.05,
                           outlier_deg: float | None = 15.0) -> tuple[NDArray[np.float64], PoseObservations]:
@@ -171,7 +189,8 @@ def load_dataset(root: str | Path) -> Dataset:
     videos = manifest["videos"]
     if not isinstance(videos, list) or not all(isinstance(v, str) and v for v in videos) or len(set(videos)) != len(videos):
         raise reader.fail("videos", f"must be a list of distinct folder names, got {videos!r}")
-    dataset = Dataset(root, name, model, model_path, float(rate), cameras, bundles)
+    dataset = Dataset(root, name, model, model_path, float(rate), cameras, bundles,
+                      detection=_detection(reader, manifest, cameras))
     dataset.videos.extend(_load_video(dataset, root / video, video) for video in videos)
     return dataset
 
@@ -187,8 +206,8 @@ class _Manifest:
         if not isinstance(manifest, dict):
             raise self.fail("(top)", "must be a JSON object")
         for key in manifest:
-            if key not in MANIFEST_KEYS:
-                raise self.fail(key, f"unknown key; valid keys: {', '.join(MANIFEST_KEYS)}")
+            if key not in MANIFEST_KEYS + OPTIONAL_KEYS:
+                raise self.fail(key, f"unknown key; valid keys: {', '.join(MANIFEST_KEYS + OPTIONAL_KEYS)}")
         for key in MANIFEST_KEYS:
             if key not in manifest:
                 raise self.fail(key, "is required")
@@ -211,6 +230,38 @@ class _Manifest:
         if pose is None:
             raise self.fail(key, f"quaternion norm is not 1 (within {QUATERNION_TOLERANCE})")
         return pose[0]
+
+
+def _detection(reader: _Manifest, manifest: Mapping[str, Any], cameras: Mapping[str, Any]) -> Detection | None:
+    """The optional image-detection settings: all of ``intrinsics`` (per camera
+    ``{"matrix": [fx, fy, cx, cy], "distortion": [k1, k2, p1, p2, k3]}``), ``marker_length_m``
+    and ``marker_dictionary``, or none of them."""
+    given = [k for k in OPTIONAL_KEYS if k in manifest]
+    if not given:
+        return None
+    if len(given) != len(OPTIONAL_KEYS):
+        missing = sorted(set(OPTIONAL_KEYS) - set(given))
+        raise reader.fail(missing[0], f"is required with {', '.join(given)} (image streams need all of {', '.join(OPTIONAL_KEYS)})")
+    intrinsics = {}
+    for camera, value in reader.table(manifest["intrinsics"], "intrinsics").items():
+        key = f"intrinsics.{camera}"
+        if camera not in cameras:
+            raise reader.fail(key, f"unknown camera; cameras: {', '.join(cameras)}")
+        table = reader.table(value, key)
+        matrix, distortion = table.get("matrix"), table.get("distortion", [0.0] * 5)
+        for name, numbers, size in (("matrix", matrix, 4), ("distortion", distortion, 5)):
+            if not (isinstance(numbers, list) and len(numbers) == size and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in numbers)):
+                raise reader.fail(f"{key}.{name}", f"must be {size} finite numbers, got {numbers!r}")
+        fx, fy, cx, cy = matrix
+        intrinsics[camera] = (np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), np.asarray(distortion, dtype=np.float64))
+    length = manifest["marker_length_m"]
+    if isinstance(length, bool) or not isinstance(length, (int, float)) or not math.isfinite(length) or length <= 0:
+        raise reader.fail("marker_length_m", f"must be a number > 0, got {length!r}")
+    dictionary = reader.string(manifest["marker_dictionary"], "marker_dictionary")
+    if dictionary not in DICTIONARIES:
+        raise reader.fail("marker_dictionary", f"unknown dictionary {dictionary!r}; choose one of {', '.join(DICTIONARIES)}")
+    return Detection(intrinsics, float(length), dictionary)
 
 
 def _bundles(reader: _Manifest, value: Any, model: AssemblyModel) -> dict[str, dict[int, NDArray[np.float64]]]:
@@ -249,9 +300,11 @@ def _load_video(dataset: Dataset, folder: Path, name: str) -> Video:
     markers = {}
     owners = {m for bundle in dataset.bundles.values() for m in bundle}
     for camera in dataset.cameras:
-        path = folder / f"markers_{camera}.csv"
+        path, images = folder / f"markers_{camera}.csv", folder / f"images_{camera}"
         if path.exists():
             markers[camera] = _read_markers(path, owners)
+        elif images.is_dir():
+            markers[camera] = _markers_from_images(dataset, camera, images)
     unexpected = sorted(p.name for p in folder.glob("markers_*.csv") if p.stem[len("markers_"):] not in dataset.cameras)
     if unexpected:
         raise DatasetFormatError(folder / unexpected[0], 0, "(file)",
@@ -262,6 +315,40 @@ def _load_video(dataset: Dataset, folder: Path, name: str) -> Video:
     imu_path = folder / "imu.csv"
     imu = _read_table(imu_path) if imu_path.exists() else None
     return Video(name, folder, markers, labels, imu)
+
+
+def _markers_from_images(dataset: Dataset, camera: str, folder: Path) -> MarkerTable:
+    """Detect the markers in ``folder/<timestamp>.png`` (or .jpg): each part's pose is fitted
+    to all its markers seen in a frame at once (:func:`~factorasm.data.markers.detect_bundle_poses`),
+    and each of those markers gets the row ``T_camera_part T_part_marker``. Markers on no part
+    are ignored (other markers in the scene)."""
+    detection = dataset.detection
+    if detection is None or camera not in detection.intrinsics:
+        raise DatasetFormatError(dataset.root / "dataset.json", 0, f"intrinsics.{camera}",
+                                 f"is required to detect markers in {folder}")
+    matrix, distortion = detection.intrinsics[camera]
+    frames = []
+    for path in folder.iterdir():
+        if path.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+            continue
+        try:
+            frames.append((float(path.stem), path))
+        except ValueError:
+            raise DatasetFormatError(path, 0, "(file name)", "image files must be named by their timestamp in seconds, e.g. 12.5.png") from None
+    stamps, ids, poses = [], [], []
+    for stamp, path in sorted(frames):
+        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if image is None:
+            raise DatasetFormatError(path, 0, "(file)", "not an image OpenCV can read")
+        found = detect_bundle_poses(image, matrix, distortion, detection.marker_length_m, dataset.bundles, detection.dictionary)
+        for part, (pose, markers) in sorted(found.items()):
+            for marker in markers:
+                stamps.append(stamp)
+                ids.append(marker)
+                poses.append(pose @ dataset.bundles[part][marker])
+    order = np.argsort(np.array(stamps), kind="stable")
+    return MarkerTable.from_poses(np.array(stamps)[order], np.array(ids, dtype=np.int64)[order],
+                                  np.array(poses).reshape(-1, 4, 4)[order])
 
 
 def _read_markers(path: Path, owners: set[int]) -> MarkerTable:

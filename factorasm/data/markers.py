@@ -13,6 +13,7 @@ follow OpenCV: x right, y down, z forward.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -60,11 +61,18 @@ def _solve(object_points: Array, image_points: Array, camera_matrix: Array, dist
     return pose
 
 
+class BundlePose(NamedTuple):
+    """A part's ``T_camera_part`` (4, 4) and the ids of the markers it was fitted to."""
+
+    pose: Array
+    markers: tuple[int, ...]
+
+
 def detect_bundle_poses(
     image: NDArray[np.uint8], camera_matrix: Array, dist_coeffs: Array | None, marker_length_m: float,
     bundles: Mapping[str, Mapping[int, Array]], dictionary: str = "DICT_4X4_50",
-) -> dict[str, Array]:
-    """``{part: T_camera_part}`` from all the corners of each part's detected markers at once
+) -> dict[str, BundlePose]:
+    """``{part: BundlePose}`` from all the corners of each part's detected markers at once
     (``bundles[part][id] = T_part_marker``), by ``cv2.solvePnP`` with ``SOLVEPNP_SQPNP``
     (Terzakis & Lourakis, ECCV 2020): several markers spread over a part fix its pose far
     better than one, and avoid the two-fold ambiguity of a single small square."""
@@ -83,7 +91,7 @@ def detect_bundle_poses(
         else:
             pose = None
         if pose is not None:
-            poses[part] = pose
+            poses[part] = BundlePose(pose, tuple(seen))
     return poses
 
 
