@@ -37,6 +37,7 @@ import csv
 import itertools
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -415,9 +416,10 @@ def write_dataset(root: str | Path, name: str, model_path: str | Path, frame_rat
     shortest string that reads back to the same float), so loading gives back the same arrays."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    model_path = Path(model_path).resolve()
+    # Relative to the manifest, so the dataset and the model can move together.
+    model_path = os.path.relpath(Path(model_path).resolve(), root.resolve())
     manifest = {
-        "format": FORMAT, "name": name, "model": str(model_path), "frame_rate_hz": frame_rate_hz,
+        "format": FORMAT, "name": name, "model": model_path, "frame_rate_hz": frame_rate_hz,
         "cameras": {c: _row(p) for c, p in cameras.items()},
         "markers": {part: {str(m): _row(p) for m, p in markers.items()} for part, markers in bundles.items()},
         "videos": list(videos),
