@@ -53,6 +53,7 @@ class Posterior:
         self.after = np.take_along_axis(backward.enter, mirror, axis=1)
         self.from_start = np.take_along_axis(backward.end, mirror, axis=1)
         self.log_partition: Array = self.tables.total  # (B,)
+        self._memo: dict[str, Array] = {}
 
     def _probability(self, log_values: Array) -> Array:
         """exp(log_values - log Z) on valid frames, 0 elsewhere, for (B, T, S) log values."""
@@ -60,20 +61,24 @@ class Posterior:
         return np.where(self.valid[:, :, None], probability, 0.0)
 
     def starts(self) -> Array:
-        """(B, T, S): P(a segment of s starts at t)."""
-        return self._probability(self.tables.enter + self.from_start)
+        """(B, T, S): P(a segment of s starts at t) (computed once; do not modify)."""
+        if "starts" not in self._memo:
+            self._memo["starts"] = self._probability(self.tables.enter + self.from_start)
+        return self._memo["starts"]
 
     def ends(self) -> Array:
-        """(B, T, S): P(a segment of s ends at t)."""
-        return self._probability(self.tables.end + self.after)
+        """(B, T, S): P(a segment of s ends at t) (computed once; do not modify)."""
+        if "ends" not in self._memo:
+            self._memo["ends"] = self._probability(self.tables.end + self.after)
+        return self._memo["ends"]
 
     def frames(self) -> Array:
-        """(B, T, S): P(frame t is in state s)."""
-        starts, ends = self.starts(), self.ends()
-        closed = np.cumsum(ends, axis=1)
-        frames = np.cumsum(starts, axis=1)
-        frames[:, 1:] -= closed[:, :-1]
-        return np.where(self.valid[:, :, None], frames, 0.0)
+        """(B, T, S): P(frame t is in state s) (computed once; do not modify)."""
+        if "frames" not in self._memo:
+            frames = np.cumsum(self.starts(), axis=1)
+            frames[:, 1:] -= np.cumsum(self.ends(), axis=1)[:, :-1]
+            self._memo["frames"] = np.where(self.valid[:, :, None], frames, 0.0)
+        return self._memo["frames"]
 
     def marginals(self) -> Marginals:
         """Frame, start and end marginals (unwrapped to (T, S) for a single sequence)."""
