@@ -80,7 +80,7 @@ def test_score_and_identify_benchmarks_measure_side_by_side():
     rates = result["N4_S5_T6_scores_per_s"]
     assert set(rates) == {"naive_gtsam", "cached_gtsam", "fast"} and min(rates.values()) > 0
     assert result["N4_S5_T6_fast_vs_naive_relative_difference_true_states_max"] < 1e-3
-    assert result["parallel_fast_2_workers_max_abs_difference"] == 0.0
+    assert result["parallel_fast_2_workers_max_abs_difference"] < 1e-8  # summation order only
     report = identification_report(ROOT / "models" / "ikea_chair.toml", seed=2, frames=12,
                                    missing_rates=(0.0,), max_actions=2)
     assert report["states"] == 1 + 10 + 61

@@ -67,3 +67,35 @@ def test_closest_rotation_and_chordal_mean_minimise_the_chordal_distance(seed, s
     reflection = np.diag([1.0, 1.0, -1.0])
     fixed = closest_rotation(reflection)
     assert np.linalg.det(fixed) == pytest.approx(1.0)
+
+
+def _svd_closest_rotation(matrix):
+    u, _, vt = np.linalg.svd(matrix)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "near_rotation", "half_turn", "reflection", "rank_two", "rank_one", "zero"])
+def test_the_quaternion_closest_rotation_maximises_the_trace_like_the_svd(kind):
+    rng = np.random.default_rng(7)
+    count = 500
+    rotations = so3_exp(rng.normal(size=(count, 3)))
+    matrices = {
+        "gaussian": rng.normal(size=(count, 3, 3)),
+        "near_rotation": rotations + 1e-3 * rng.normal(size=(count, 3, 3)),
+        "half_turn": so3_exp(np.pi * np.array([1.0, 2.0, 2.0]) / 3.0) + 1e-9 * rng.normal(size=(count, 3, 3)),
+        "reflection": rotations @ np.diag([3.0, 2.0, -1.0]) * rng.uniform(0.1, 3.0, size=(count, 1, 1)),
+        "rank_two": rng.normal(size=(count, 3, 2)) @ rng.normal(size=(count, 2, 3)),
+        "rank_one": rng.normal(size=(count, 3, 1)) @ rng.normal(size=(count, 1, 3)),
+        "zero": np.zeros((count, 3, 3)),
+    }[kind]
+    ours = closest_rotation(matrices.reshape(20, 25, 3, 3)).reshape(count, 3, 3)
+    np.testing.assert_allclose(np.swapaxes(ours, 1, 2) @ ours, np.broadcast_to(np.eye(3), ours.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(ours), 1.0, atol=1e-12)
+    reference = np.stack([_svd_closest_rotation(m) for m in matrices])
+    objective = np.einsum("bij,bij->b", ours, matrices)
+    best = np.einsum("bij,bij->b", reference, matrices)
+    scale = np.maximum(1.0, np.linalg.norm(matrices, axis=(1, 2)))
+    assert np.all(objective >= best - 1e-12 * scale)
+    if kind in ("gaussian", "near_rotation", "half_turn", "reflection"):  # unique maximiser
+        np.testing.assert_allclose(ours, reference, atol=1e-8)

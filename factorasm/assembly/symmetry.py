@@ -299,6 +299,8 @@ def state_variants(state: AssemblyState, max_group_size: int = 100_000) -> tuple
     if size > max_group_size:
         raise ValueError(f"model '{state.model.name}' has a symmetry group of {size} elements, more than "
                          f"max_group_size={max_group_size}; score the representatives only")
+    if size == 1:
+        return (state,)
     seen = {state.joints: state}
     for part_map, elements in symmetry_group(state.model):
         variant = relabel(state, part_map, elements)

@@ -189,15 +189,16 @@ def _bench_peer(sizes: tuple[int, ...], timeout_s: float, seed: int, num_states:
 
 def bench_score(seed: int = 0, naive_frames: int = 4, gtsam_frames: int = 30,
                 sizes: tuple[tuple[int, int, int], ...] = ((6, 10, 3000), (10, 300, 1000)),
-                parallel_gtsam_frames: int = 40) -> dict[str, object]:
+                parallel_gtsam_frames: int = 40, repeats: int = 3) -> dict[str, object]:
     """(frame x hypothesis) scores per second of the pose-graph factor, side by side: naive
     GTSAM (one graph per frame and state), component-cached GTSAM and the closed-form fast path,
     at each (N parts, S states, T frames) of ``sizes`` (default N=6, S=10, T=3000 and N=10,
     S=300, T=1000), on random models and states (see :func:`random_problem`). The GTSAM paths
     run on the first ``naive_frames`` / ``gtsam_frames`` frames (rates, not totals); the fast
-    path on all. Then, at the last size, the fast path (all frames) and cached GTSAM (the first
-    ``parallel_gtsam_frames``) on 1 and 2 worker processes (warm pools), with the largest
-    difference from the serial scores."""
+    path on all. Each path runs ``repeats`` times, interleaved; the rate is the best run's
+    (``*_median_scores_per_s`` the median's: shared machines are noisy). Then, at the last size,
+    the fast path (all frames) and cached GTSAM (the first ``parallel_gtsam_frames``) on 1 and
+    2 worker processes (warm pools), with the largest difference from the serial scores."""
     import numpy as np
 
     from factorasm.factors import PoseGraphFactor
@@ -208,19 +209,22 @@ def bench_score(seed: int = 0, naive_frames: int = 4, gtsam_frames: int = 30,
     for num_parts, num_states, num_frames in sizes:
         states, observations, shown_states = random_problem(num_parts, num_states, num_frames, seed)
         tag = f"N{num_parts}_S{num_states}_T{num_frames}"
-        rates = {}
-        for name, factor, frames, method in (
-            ("naive_gtsam", cached, naive_frames, "score_per_hypothesis"),
-            ("cached_gtsam", cached, gtsam_frames, "score"),
-            ("fast", fast, num_frames, "score"),
-        ):
-            subset = observations.frames(slice(0, frames))
-            start = time.perf_counter()
-            scores = getattr(factor, method)(subset, states)
-            rates[name] = frames * num_states / (time.perf_counter() - start)
-            if name == "naive_gtsam":
-                reference = scores
+        runs: dict[str, list[float]] = {}
+        for _ in range(repeats):
+            for name, factor, frames, method in (
+                ("naive_gtsam", cached, naive_frames, "score_per_hypothesis"),
+                ("cached_gtsam", cached, gtsam_frames, "score"),
+                ("fast", fast, num_frames, "score"),
+            ):
+                subset = observations.frames(slice(0, frames))
+                start = time.perf_counter()
+                scores = getattr(factor, method)(subset, states)
+                runs.setdefault(name, []).append(frames * num_states / (time.perf_counter() - start))
+                if name == "naive_gtsam":
+                    reference = scores
+        rates = {name: max(values) for name, values in runs.items()}
         result[f"{tag}_scores_per_s"] = {k: round(v, 1) for k, v in rates.items()}
+        result[f"{tag}_median_scores_per_s"] = {k: round(float(np.median(v)), 1) for k, v in runs.items()}
         result[f"{tag}_fast_over_naive_gtsam"] = round(rates["fast"] / rates["naive_gtsam"], 1)
         result[f"{tag}_cached_over_naive_gtsam"] = round(rates["cached_gtsam"] / rates["naive_gtsam"], 1)
         # Agreement where the hypothesis is the frame's true state (plausible), and everywhere.

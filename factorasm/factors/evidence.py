@@ -59,30 +59,39 @@ def information(sigma_rot: float, sigma_trans: float) -> Array:
 
 
 def procrustes_start(offsets: Array, poses: Array, observed: NDArray[np.bool_], info: Array) -> Array:
-    """(..., 4, 4) component poses solving the coupled weighted Procrustes problem above, for a
-    batch of problems of n parts: ``poses`` (..., n, 4, 4) observed, ``observed`` (..., n),
-    ``offsets`` (..., n, 4, 4) ``T_root_p`` and ``info`` (..., n, 6) broadcastable to them.
-    Where nothing is seen: the identity."""
-    w_rot = observed * info[..., 0]
-    w_trans = observed * info[..., 3]
-    total = w_trans.sum(axis=-1)
-    seen = total > 0
-    safe_total = np.where(seen, total, 1.0)[..., None]
-    a = np.broadcast_to(offsets[..., :3, 3], poses[..., :3, 3].shape)
-    b = poses[..., :3, 3]
-    a_mean = (w_trans[..., None, :] @ a)[..., 0, :] / safe_total
-    b_mean = (w_trans[..., None, :] @ b)[..., 0, :] / safe_total
-    # sum_p w_p R_yp R_p^T as one (3 x 3n) @ (3n x 3) product per problem; likewise the spread.
-    n = observed.shape[-1]
-    weighted = (w_rot / 2.0)[..., None, None] * poses[..., :3, :3]  # (..., n, 3, 3)
-    stacked = np.swapaxes(weighted, -3, -2).reshape(*weighted.shape[:-3], 3, 3 * n)
-    offsets_t = np.broadcast_to(np.swapaxes(offsets[..., :3, :3], -1, -2), weighted.shape).reshape(*weighted.shape[:-3], 3 * n, 3)
-    rotations = stacked @ offsets_t
-    spread = np.swapaxes(w_trans[..., None] * (b - b_mean[..., None, :]), -1, -2) @ (a - a_mean[..., None, :])
+    """(..., T, 4, 4) component poses solving the coupled weighted Procrustes problem above, for
+    batches of T problems of n parts that share their offsets: ``poses`` (..., T, n, 4, 4)
+    observed (the identity where unobserved, as :class:`PoseObservations` holds them),
+    ``observed`` (..., T, n), ``offsets`` (..., 1, n, 4, 4) ``T_root_p`` and ``info`` (6,).
+    Where nothing is seen: the identity.
+
+    With ``a_p``, ``b_p`` the offset and observed positions and ``w^R``, ``w^t`` the rotational
+    and translational information, the matrix to project is
+
+        sum_{p seen} [R_yp | b_p] diag(w^R/2, w^R/2, w^R/2, w^t) [R_p^T ; a_p^T] - W b a^T
+
+    (``W = w^t * #seen``): the sum over all parts is one (3T x 4n) @ (4n x 3) product per batch,
+    the offsets being shared by its frames, less what the unseen parts' identity poses add,
+    ``w^R/2 sum_{p unseen} R_p^T``."""
+    w_rot, w_trans = info[0], info[3]
+    count = observed.sum(axis=-1)
+    seen = count > 0
+    safe_count = np.where(seen, count, 1)[..., None]
+    num_frames, n = poses.shape[-4], poses.shape[-3]
+    a = offsets[..., 0, :, :3, 3]  # (..., n, 3)
+    a_mean = (observed @ a) / safe_count
+    b_mean = (observed[..., None, :] @ poses[..., :3, 3])[..., 0, :] / safe_count
+    rows = np.swapaxes(poses[..., :3, :4], -3, -2).reshape(*poses.shape[:-4], 3 * num_frames, 4 * n)
+    scale = np.array([w_rot / 2.0] * 3 + [w_trans])[:, None]
+    shared = (scale * np.swapaxes(offsets[..., 0, :, :3, :], -1, -2)).reshape(*offsets.shape[:-4], 4 * n, 3)
+    matrix = (rows @ shared).reshape(*poses.shape[:-3], 3, 3)
+    unseen = (~observed).astype(np.float64) @ np.swapaxes(offsets[..., 0, :, :3, :3], -1, -2).reshape(*offsets.shape[:-4], n, 9)
+    matrix -= (w_rot / 2.0) * unseen.reshape(matrix.shape)
+    matrix -= (w_trans * count)[..., None, None] * b_mean[..., :, None] * a_mean[..., None, :]
     start = np.zeros((*seen.shape, 4, 4))
     start[..., [0, 1, 2, 3], [0, 1, 2, 3]] = 1.0
-    start[seen, :3, :3] = closest_rotation((rotations + spread)[seen])
-    start[..., :3, 3] = b_mean - np.einsum("...ij,...j->...i", start[..., :3, :3], a_mean)
+    start[seen, :3, :3] = closest_rotation(matrix[seen])
+    start[..., :3, 3] = b_mean - (start[..., :3, :3] @ a_mean[..., None])[..., 0]
     return start
 
 
@@ -107,10 +116,6 @@ def rigid_component_evidence(
     ``EXACT_HESSIAN_BELOW`` per seen part, about 17 noise sigmas) ``log|H|`` is computed exactly
     from the Jacobians; beyond, the misfit's energy dwarfs that error.
     """
-    pose = procrustes_start(offsets, poses, observed, info)
-    residual = se3_log(inverse(offsets) @ (inverse(pose)[..., None, :, :] @ poses))  # r_p, (C, T, n, 6)
-    weights = observed[..., None] * info
-    energy = 0.5 * (weights * residual**2).sum(axis=(-1, -2))
     pattern_of, component, seen_parts = _patterns(observed)
     adjoints = adjoint(inverse(offsets[:, 0]))[component]  # (U, n, 6, 6)
     pattern_weights = seen_parts[..., None] * info  # (U, n, 6)
@@ -119,18 +124,55 @@ def rigid_component_evidence(
     hessian[~seen_parts.any(axis=1)] = np.eye(6)
     spread = adjoints @ np.linalg.inv(hessian)[:, None] @ np.swapaxes(adjoints, -1, -2)  # G_p
     coefficients = np.einsum("unij,unj,kji->unk", spread, pattern_weights, _AD_BASIS)  # tr(G_p W_p ad(e_k))
-    correction = (coefficients[pattern_of] * residual).sum(axis=(-1, -2))
-    log_det = np.linalg.slogdet(hessian)[1][pattern_of] - correction
-    plausible = observed.any(axis=-1) & (energy / np.maximum(observed.sum(axis=-1), 1) <= EXACT_HESSIAN_BELOW)
+    pattern_log_det = np.linalg.slogdet(hessian)[1]
+    num_components, num_frames, n = observed.shape
+    evidence = np.empty((num_components, num_frames))
+    frames = max(1, BLOCK_ROWS // (num_components * n))
+    for block in (slice(t, t + frames) for t in range(0, num_frames, frames)):
+        evidence[:, block] = _frame_block_evidence(
+            offsets, poses[:, block], observed[:, block], info, log_volume,
+            pattern_log_det[pattern_of[:, block]], coefficients[pattern_of[:, block]])
+    return evidence
+
+
+BLOCK_ROWS = 30_000
+"""(component x frame x part) rows per pass of :func:`rigid_component_evidence`: its
+temporaries stay in cache (measured about 1.5 times faster than one pass over a million)."""
+
+
+def _frame_block_evidence(offsets: Array, poses: Array, observed: NDArray[np.bool_], info: Array,
+                          log_volume: float, log_det_first_order: Array, coefficients: Array) -> Array:
+    """(C, T) evidence of one block of frames, given each (component, frame)'s pattern's
+    ``log|H0|`` (C, T) and correction coefficients (C, T, n, 6)."""
+    pose = procrustes_start(offsets, poses, observed, info)
+    residual = se3_log(_relative_poses(pose, offsets, poses))  # r_p, (C, T, n, 6)
+    weights = observed[..., None] * info
+    energy = 0.5 * (weights * residual**2).sum(axis=(-1, -2))
+    log_det = log_det_first_order - (coefficients * residual).sum(axis=(-1, -2))
+    count = observed.sum(axis=-1)
+    plausible = (count > 0) & (energy <= EXACT_HESSIAN_BELOW * np.maximum(count, 1))
     if plausible.any():
         which = np.nonzero(plausible)
         jacobian = -left_jacobian_inverse_adjoint(residual[which], inverse(offsets[which[0], 0]))
         stacked = jacobian.reshape(len(which[0]), -1, 6)
         exact = np.swapaxes(stacked, -1, -2) @ (weights[which].reshape(len(which[0]), -1, 1) * stacked)
         log_det[which] = np.linalg.slogdet(exact)[1]
-    normaliser = 0.5 * observed.sum(axis=-1) * (6 * LOG_2PI - np.log(info).sum())
+    normaliser = 0.5 * count * (6 * LOG_2PI - np.log(info).sum())
     evidence = -log_volume - energy - normaliser + 3.0 * LOG_2PI - 0.5 * log_det
-    return np.where(observed.any(axis=-1), evidence, 0.0)
+    return np.where(count > 0, evidence, 0.0)
+
+
+def _relative_poses(pose: Array, offsets: Array, poses: Array) -> Array:
+    """(C, T, n, 3, 4) upper rows of ``x_p^-1 y_p`` with ``x_p = X T_p``: the predicted part
+    poses of ``pose`` (C, T, 4, 4) and ``offsets`` (C, 1, n, 4, 4) as one (4T x 4) @ (4 x 4n)
+    product per component, then ``[R_x^T R_y | R_x^T (t_y - t_x)]`` per part."""
+    num_components, num_frames, n = poses.shape[:3]
+    shared = np.swapaxes(offsets[:, 0], 1, 2).reshape(num_components, 4, 4 * n)  # [T_1 ... T_n]
+    predicted = (pose.reshape(num_components, 4 * num_frames, 4) @ shared).reshape(num_components, num_frames, 4, n, 4)
+    rotation_t = np.ascontiguousarray(np.moveaxis(predicted[:, :, :3, :, :3], 2, 4))  # (C, T, n, 3, 3) R_x^T
+    observed = poses[..., :3, :4].copy()
+    observed[..., 3] -= np.moveaxis(predicted[:, :, :3, :, 3], 2, 3)
+    return rotation_t @ observed
 
 
 EXACT_HESSIAN_BELOW = 150.0

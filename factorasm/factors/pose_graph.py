@@ -207,4 +207,4 @@ class PoseGraphFactor(Factor):
 
 
 _BATCH_ROWS = 200_000
-"""Largest (frame x component x part) batch of the closed form (about 0.4 GB of temporaries)."""
+"""Largest (frame x component x part) batch gathered at once (about 0.4 GB of temporaries)."""

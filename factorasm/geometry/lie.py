@@ -47,17 +47,38 @@ def so3_log(rotation: ArrayLike) -> Array:
     """(..., 3) rotation vectors (angle in [0, pi]) of (..., 3, 3) rotations:
     ``w = t / (2 sin t) vee(R - R^T)``, and scipy's quaternion route within 0.01 of pi."""
     r = np.asarray(rotation, dtype=np.float64)
-    cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    flat = r.reshape(-1, 3, 3)
+    out = np.empty((len(flat), 3))
+    for block in _blocks(len(flat)):
+        out[block] = np.stack(_so3_log_entries(flat[block])[:3], axis=-1)
+    return out.reshape(*r.shape[:-2], 3)
+
+
+def _blocks(size: int) -> list[slice]:
+    """Slices of ``_BLOCK`` rows covering ``range(size)``."""
+    return [slice(first, first + _BLOCK) for first in range(0, size, _BLOCK)]
+
+
+_BLOCK = 32_768
+"""Rows per pass of the elementwise maps: their dozens of temporaries stay in cache (about twice
+as fast as one pass over a million rows, measured)."""
+
+
+def _so3_log_entries(r: Array) -> tuple[Array, Array, Array, Array]:
+    """``(w_x, w_y, w_z, |w|)`` of (B, 3, 3) rotations, each (B,), computed entrywise."""
+    cos = np.clip((r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2] - 1.0) / 2.0, -1.0, 1.0)
     theta = np.arccos(cos)
-    vee = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], axis=-1)
     small = theta < _SERIES_BELOW
     near_pi = theta > np.pi - _SERIES_BELOW
     safe = np.where(small | near_pi, 1.0, theta)
-    scale = np.where(small, 0.5 + theta**2 / 12.0 + 7.0 * theta**4 / 720.0, safe / (2.0 * np.sin(safe)))
-    w = scale[..., None] * vee
+    t2 = theta * theta
+    scale = np.where(small, 0.5 + t2 / 12.0 + 7.0 * t2 * t2 / 720.0, safe / (2.0 * np.sin(safe)))
+    wx, wy, wz = scale * (r[:, 2, 1] - r[:, 1, 2]), scale * (r[:, 0, 2] - r[:, 2, 0]), scale * (r[:, 1, 0] - r[:, 0, 1])
     if near_pi.any():
-        w[near_pi] = Rotation.from_matrix(r[near_pi]).as_rotvec()
-    return w
+        w = Rotation.from_matrix(r[near_pi]).as_rotvec()
+        wx[near_pi], wy[near_pi], wz[near_pi] = w.T
+        theta[near_pi] = np.linalg.norm(w, axis=-1)
+    return wx, wy, wz, theta
 
 
 def _left_jacobian_coefficients(theta: Array) -> tuple[Array, Array]:
@@ -95,15 +116,22 @@ def se3_exp(xi: ArrayLike) -> Array:
 
 
 def se3_log(pose: ArrayLike) -> Array:
-    """(..., 6) tangent vectors ``[omega, v]`` of (..., 4, 4) poses (``gtsam.Pose3.Logmap``):
-    ``v = J^-1 t = t - 1/2 w x t + c w x (w x t)``."""
+    """(..., 6) tangent vectors ``[omega, v]`` of (..., 4, 4) poses, or of their (..., 3, 4)
+    upper rows (``gtsam.Pose3.Logmap``): ``v = J^-1 t = t - 1/2 w x t + c w x (w x t)``."""
     pose = np.asarray(pose, dtype=np.float64)
-    omega = so3_log(pose[..., :3, :3])
-    c = _inverse_jacobian_coefficient(np.linalg.norm(omega, axis=-1))
-    t = pose[..., :3, 3]
-    cross = np.cross(omega, t)
-    v = t - 0.5 * cross + c[..., None] * np.cross(omega, cross)
-    return np.concatenate([omega, v], axis=-1)
+    flat = pose.reshape(-1, *pose.shape[-2:])
+    out = np.empty((len(flat), 6))
+    for block in _blocks(len(flat)):
+        rows = flat[block]
+        wx, wy, wz, theta = _so3_log_entries(rows[:, :3, :3])
+        c = _inverse_jacobian_coefficient(theta)
+        tx, ty, tz = rows[:, 0, 3], rows[:, 1, 3], rows[:, 2, 3]
+        cx, cy, cz = wy * tz - wz * ty, wz * tx - wx * tz, wx * ty - wy * tx  # w x t
+        out[block] = np.stack([wx, wy, wz,
+                               tx - 0.5 * cx + c * (wy * cz - wz * cy),
+                               ty - 0.5 * cy + c * (wz * cx - wx * cz),
+                               tz - 0.5 * cz + c * (wx * cy - wy * cx)], axis=-1)
+    return out.reshape(*pose.shape[:-2], 6)
 
 
 def inverse(pose: ArrayLike) -> Array:
@@ -166,12 +194,135 @@ def left_jacobian_inverse_adjoint(xi: ArrayLike, pose: ArrayLike) -> Array:
 
 
 def closest_rotation(matrix: ArrayLike) -> Array:
-    """(..., 3, 3): the rotation nearest each (..., 3, 3) matrix in Frobenius norm,
-    ``U diag(1, 1, det(U V^T)) V^T`` from its SVD (orthogonal Procrustes)."""
-    u, _, vt = np.linalg.svd(np.asarray(matrix, dtype=np.float64))
+    """(..., 3, 3): the rotation nearest each (..., 3, 3) matrix ``M`` in Frobenius norm, i.e.
+    ``argmax_R tr(R^T M)`` (orthogonal Procrustes; ``U diag(1, 1, det(U V^T)) V^T`` from the SVD).
+
+    Computed without a decomposition, as the unit quaternion of the largest eigenvalue of
+    Horn's symmetric traceless 4x4 matrix ``K(M)`` (Horn, JOSA A 1987): the eigenvalue is the
+    largest root of the characteristic quartic ``l^4 + c2 l^2 + c1 l + c0`` (``c2 = -2 |M|_F^2``,
+    ``c1 = -8 det M``, ``c0 = det K``) by Newton's method from ``sqrt(3) |M|_F``, above every
+    root and on the quartic's convex side, and the eigenvector is a column of the adjugate of
+    ``K - l I`` (the "quaternion characteristic polynomial" method of Theobald, Acta Cryst. A
+    2005). About 6 times faster than numpy's batched SVD (measured on 300,000 near-rotations). Where the top two eigenvalues nearly
+    coincide (``M`` near rank one, where the rotation is ill-determined) the adjugate loses
+    digits, so those matrices, and any whose Newton iteration has not converged, take the SVD.
+    """
+    m = np.asarray(matrix, dtype=np.float64)
+    shape = m.shape[:-2]
+    m = m.reshape(-1, 3, 3)
+    out = np.empty_like(m)
+    for first in range(0, len(m), _HORN_CHUNK):
+        block = slice(first, first + _HORN_CHUNK)
+        out[block], reliable = _horn_rotation(m[block])
+        if not reliable.all():
+            out[block][~reliable] = _svd_rotation(m[block][~reliable])
+    return out.reshape(*shape, 3, 3)
+
+
+_HORN_CHUNK = 16_384
+"""Matrices per pass of the quaternion method: its ~300 elementwise steps stay in cache."""
+
+
+def _svd_rotation(matrix: Array) -> Array:
+    """(B, 3, 3) closest rotations from the SVD ``U diag(1, 1, det(U V^T)) V^T``."""
+    u, _, vt = np.linalg.svd(matrix)
     sign = np.sign(np.linalg.det(u @ vt))
     u[..., :, 2] *= np.where(sign == 0, 1.0, sign)[..., None]
     return u @ vt
+
+
+def _horn_rotation(m: Array, newton_steps: int = 40) -> tuple[Array, NDArray[np.bool_]]:
+    """(B, 3, 3) rotations maximising ``tr(R^T M)`` by the quaternion method of
+    :func:`closest_rotation`, and (B,) whether each is reliable (converged, well separated)."""
+    # Horn's S = M^T: S_ab = m[b, a].
+    sxx, sxy, sxz = m[:, 0, 0], m[:, 1, 0], m[:, 2, 0]
+    syx, syy, syz = m[:, 0, 1], m[:, 1, 1], m[:, 2, 1]
+    szx, szy, szz = m[:, 0, 2], m[:, 1, 2], m[:, 2, 2]
+    k = [[sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
+         [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
+         [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
+         [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz]]
+    norm2 = (m**2).sum(axis=(-1, -2))
+    c2 = -2.0 * norm2
+    c1 = -8.0 * (sxx * (syy * szz - syz * szy) - sxy * (syx * szz - syz * szx) + sxz * (syx * szy - syy * szx))
+    c0 = _determinant(k)
+    root = np.sqrt(3.0 * norm2)
+    converged = np.zeros(len(m), dtype=bool)
+    for _ in range(newton_steps):
+        value = ((root**2 + c2) * root + c1) * root + c0
+        slope = (4.0 * root**2 + 2.0 * c2) * root + c1
+        step = np.divide(value, slope, out=np.zeros_like(value), where=slope > 0)
+        root = root - step
+        converged = np.abs(step) <= 1e-13 * np.maximum(root, 1e-300)
+        if converged.all():
+            break
+    shifted = [[k[i][j] - root if i == j else k[i][j] for j in range(4)] for i in range(4)]
+    # K - l I is negative semidefinite of rank three, so its adjugate is -kappa q q^T with
+    # kappa = prod_i (l - l_i) = p'(l) > 0: any column is q up to scale, and one with
+    # q_j^2 >= 1/8 keeps all but a few digits. Columns 0 and 1 need only the minors of rows
+    # 2-3, and most matrices have q_0 or q_1 large enough; the rest also try columns 2 and 3.
+    kappa = (4.0 * root**2 + 2.0 * c2) * root + c1
+    q, largest = _best_adjugate_column(shifted, (0, 1))
+    weak = largest < kappa / 8.0
+    if weak.any():
+        q_rest, largest_rest = _best_adjugate_column([[entry[weak] for entry in row] for row in shifted], (2, 3))
+        better = largest_rest > largest[weak]
+        q[weak] = np.where(better[:, None], q_rest, q[weak])
+    scale = np.maximum(norm2, 1e-300) ** 1.5
+    reliable = converged & (kappa > _SEPARATED * scale) & (norm2 > 0)
+    q = q / np.linalg.norm(np.where(reliable[:, None], q, 1.0), axis=-1, keepdims=True)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    rotation = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+    return rotation, reliable
+
+
+_SEPARATED = 1e-4
+"""Smallest ``kappa = prod_i (l_max - l_i)``, relative to ``|M|_F^3``, at which the top
+eigenvalue is separated enough for the adjugate's column to carry full precision."""
+
+
+def _best_adjugate_column(a: list[list[Array]], which: tuple[int, int]) -> tuple[Array, Array]:
+    """(B, 4) the one of adjugate columns ``which`` with the larger ``-diagonal`` entry, and that
+    entry (B,), for matrices whose adjugate is negative semidefinite of rank one."""
+    first, second = _adjugate_columns(a, which)
+    diagonal_first, diagonal_second = -first[which[0]], -second[which[1]]
+    take_first = diagonal_first >= diagonal_second
+    q = np.where(take_first[:, None], np.stack(first, axis=-1), np.stack(second, axis=-1))
+    return q, np.maximum(diagonal_first, diagonal_second)
+
+
+def _row_minors(a: list[list[Array]], top: int) -> list[Array]:
+    """The six 2x2 minors of rows ``top`` and ``top + 1`` of 4x4 matrices given entrywise, in
+    the column pairs (0,1), (0,2), (0,3), (1,2), (1,3), (2,3)."""
+    r, s = a[top], a[top + 1]
+    return [r[i] * s[j] - s[i] * r[j] for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))]
+
+
+def _determinant(a: list[list[Array]]) -> Array:
+    """Determinants of 4x4 matrices given entrywise (``a[i][j]`` (B,)), by Laplace expansion in
+    the complementary 2x2 minors of rows 0-1 and rows 2-3."""
+    s, c = _row_minors(a, 0), _row_minors(a, 2)
+    return s[0] * c[5] - s[1] * c[4] + s[2] * c[3] + s[3] * c[2] - s[4] * c[1] + s[5] * c[0]
+
+
+def _adjugate_columns(a: list[list[Array]], which: tuple[int, int]) -> list[list[Array]]:
+    """Columns ``(0, 1)`` or ``(2, 3)`` of the adjugates of 4x4 matrices given entrywise, each
+    as four (B,) arrays: cofactors expanded in the minors of the other two rows."""
+    if which == (0, 1):
+        c, r, s = _row_minors(a, 2), a[0], a[1]
+        return [[s[1] * c[5] - s[2] * c[4] + s[3] * c[3], -s[0] * c[5] + s[2] * c[2] - s[3] * c[1],
+                 s[0] * c[4] - s[1] * c[2] + s[3] * c[0], -s[0] * c[3] + s[1] * c[1] - s[2] * c[0]],
+                [-r[1] * c[5] + r[2] * c[4] - r[3] * c[3], r[0] * c[5] - r[2] * c[2] + r[3] * c[1],
+                 -r[0] * c[4] + r[1] * c[2] - r[3] * c[0], r[0] * c[3] - r[1] * c[1] + r[2] * c[0]]]
+    m, r, s = _row_minors(a, 0), a[2], a[3]
+    return [[s[1] * m[5] - s[2] * m[4] + s[3] * m[3], -s[0] * m[5] + s[2] * m[2] - s[3] * m[1],
+             s[0] * m[4] - s[1] * m[2] + s[3] * m[0], -s[0] * m[3] + s[1] * m[1] - s[2] * m[0]],
+            [-r[1] * m[5] + r[2] * m[4] - r[3] * m[3], r[0] * m[5] - r[2] * m[2] + r[3] * m[1],
+             -r[0] * m[4] + r[1] * m[2] - r[3] * m[0], r[0] * m[3] - r[1] * m[1] + r[2] * m[0]]]
 
 
 def chordal_mean(rotations: ArrayLike, weights: ArrayLike) -> Array:
