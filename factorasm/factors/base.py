@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from factorasm.assembly import AssemblyModel, AssemblyState
 from factorasm.data.observations import PoseObservations
 from factorasm.errors import FactorConfigError, ModelFileError
+from factorasm.factors.terms import LinearTerms
 
 FACTORS: dict[str, type[Factor]] = {}
 """Registered factor classes by name."""
@@ -36,6 +37,23 @@ class Factor(ABC):
     def parameters(self) -> dict[str, Any]:
         """The factor's parameters, as a model file writes them."""
         return dataclasses.asdict(self)
+
+    # Fitting (see factorasm.factors.terms): a factor whose score is linear in some parameters
+    # per symmetric variant names them in ``linear`` and returns the terms.
+    linear: ClassVar[tuple[str, ...]] = ()
+    """Names of the parameters the score is linear in, as :meth:`linear_values` gives them."""
+
+    def linear_terms(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> LinearTerms:
+        """Offset and terms with ``score = combine_k(offset + sum_j theta_j term_j)``."""
+        raise FactorConfigError(f"factor {self.name!r} has no linear parameters to fit")
+
+    def linear_values(self) -> dict[str, float]:
+        """The current values of the ``linear`` parameters."""
+        return {name: float(getattr(self, name)) for name in self.linear}
+
+    def with_linear_values(self, values: Mapping[str, float]) -> Factor:
+        """A copy with the ``linear`` parameters set to ``values``."""
+        return dataclasses.replace(self, **{name: float(values[name]) for name in self.linear})
 
 
 def register_factor(cls: type[Factor]) -> type[Factor]:

@@ -20,12 +20,12 @@ from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 
 from factorasm.assembly import AssemblyState
 from factorasm.assembly.symmetry import state_variants
 from factorasm.data.observations import PoseObservations
 from factorasm.factors.base import Factor, check_choice, check_positive, register_factor, same_model
+from factorasm.factors.terms import LinearTerms
 
 Array = NDArray[np.float64]
 
@@ -49,8 +49,14 @@ class PairwiseTranslationFactor(Factor):
         self.alpha = float(self.alpha)
         check_choice(self.symmetry, "symmetry", ("max", "logsumexp", "representative"))
 
+    linear: ClassVar[tuple[str, ...]] = ("lam", "alpha")
+
     def score(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> Array:
         """(T, S) feature values (module docstring)."""
+        return self.linear_terms(observations, states).scores(self.linear_values())
+
+    def linear_terms(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> LinearTerms:
+        """The feature is ``lam * (-mismatch) + alpha * (-unjoined observed pairs)`` per variant."""
         model = same_model(states)
         obs = observations.for_model(model)
         upper, lower = np.tril_indices(len(model.part_names), k=-1)  # i > j
@@ -58,20 +64,21 @@ class PairwiseTranslationFactor(Factor):
         positions = obs.poses[..., :3, 3]
         observed_delta = positions[:, upper] - positions[:, lower]  # (T, P, 3)
         rotations = obs.poses[:, lower, :3, :3]  # (T, P, 3, 3): R_j
-        scores = np.empty((obs.num_frames, len(states)))
-        for s, state in enumerate(states):
+        per_state = []
+        for state in states:
             variants = (state,) if self.symmetry == "representative" else state_variants(state)
-            values = np.stack([self._feature(v, upper, lower, both, observed_delta, rotations) for v in variants])
-            scores[:, s] = values.max(axis=0) if self.symmetry == "max" else logsumexp(values, axis=0) - np.log(len(values))
-        return scores
+            terms = [self._terms(v, upper, lower, both, observed_delta, rotations) for v in variants]
+            per_state.append((np.zeros((len(terms), obs.num_frames)),
+                              {"lam": np.stack([t[0] for t in terms]), "alpha": np.stack([t[1] for t in terms])}))
+        return LinearTerms.stack(per_state, LinearTerms.combination(self.symmetry))
 
-    def _feature(self, state: AssemblyState, upper: NDArray[np.intp], lower: NDArray[np.intp],
-                 both: NDArray[np.bool_], observed_delta: Array, rotations: Array) -> Array:
+    def _terms(self, state: AssemblyState, upper: NDArray[np.intp], lower: NDArray[np.intp],
+               both: NDArray[np.bool_], observed_delta: Array, rotations: Array) -> tuple[Array, Array]:
+        """(T,) ``-sum mismatch`` over joined observed pairs and ``-#`` unjoined observed pairs."""
         names = state.model.part_names
         joined = state.adjacency()[upper, lower].astype(bool)  # (P,)
         predicted = np.zeros((upper.size, 3))
         for k in np.flatnonzero(joined):
             predicted[k] = state.relative_pose(names[lower[k]], names[upper[k]])[:3, 3]
         mismatch = np.linalg.norm(observed_delta - np.einsum("tpij,pj->tpi", rotations, predicted), axis=-1)
-        cost = np.where(joined[None], self.lam * mismatch, self.alpha)
-        return -(np.where(both, cost, 0.0)).sum(axis=1)
+        return -np.where(both & joined[None], mismatch, 0.0).sum(axis=1), -(both & ~joined[None]).sum(axis=1).astype(float)

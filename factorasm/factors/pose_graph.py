@@ -22,13 +22,13 @@ it is not is an error, never a silent approximation.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 
 from factorasm.assembly import AssemblyState
 from factorasm.assembly.symmetry import state_variants
@@ -43,6 +43,7 @@ from factorasm.factors.evidence import (
     rigid_component_evidence,
 )
 from factorasm.factors.gtsam_graph import GraphBuilder, GraphNoise, component_evidence_over_frames
+from factorasm.factors.terms import LinearTerms
 
 Array = NDArray[np.float64]
 ROBUST_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849}
@@ -108,26 +109,43 @@ class PoseGraphFactor(Factor):
         return self.backend
 
     # ------------------------------------------------------------------------- scoring
+    linear: ClassVar[tuple[str, ...]] = ("log_prior_volume_m3",)
+
     def score(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> Array:
         """(T, S) log-evidence of each state at each frame (module docstring)."""
+        return self.linear_terms(observations, states).scores(self.linear_values())
+
+    def linear_terms(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> LinearTerms:
+        """Each observed component contributes ``-log V`` (``V`` its prior volume), so per
+        variant the evidence is ``E_1 - n log V_trans``: ``E_1`` the evidence at
+        ``prior_volume_m3 = 1`` and ``n`` (T,) the number of components with a part seen."""
         model = same_model(states)
         obs = observations.for_model(model)
         backend = self.resolved_backend(obs)
         index = ComponentIndex()
         keys = [[index.add(v) for v in self._variants(state)] for state in states]
-        evidence = self._evaluate(index, obs, backend)
-        scores = np.empty((obs.num_frames, len(states)))
-        for s, group in enumerate(keys):
-            scores[:, s] = self._combine(np.stack([sum(evidence[k] for k in variant) for variant in group]))
-        return scores
+        evidence = self._evaluate(index, obs, backend, log_prior_volume(1.0))
+        seen = {key: obs.observed[:, list(component.parts)].any(axis=1) for key, component in index}
+        per_state = [(np.stack([sum(evidence[k] for k in variant) for variant in group]),
+                      {"log_prior_volume_m3": -np.stack([sum(seen[k] for k in variant) for variant in group]).astype(float)})
+                     for group in keys]
+        return LinearTerms.stack(per_state, LinearTerms.combination(self.symmetry))
+
+    def linear_values(self) -> dict[str, float]:
+        """``{"log_prior_volume_m3": log prior_volume_m3}``."""
+        return {"log_prior_volume_m3": float(np.log(self.prior_volume_m3))}
+
+    def with_linear_values(self, values: Mapping[str, float]) -> PoseGraphFactor:
+        """A copy with ``prior_volume_m3 = exp(values["log_prior_volume_m3"])``."""
+        return dataclasses.replace(self, prior_volume_m3=float(np.exp(values["log_prior_volume_m3"])))
 
     def score_per_hypothesis(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> Array:
         """The same scores with GTSAM and no sharing: one graph per frame and labelled variant,
         holding all its observed components (the naive reference the benchmark compares with)."""
         obs = observations.for_model(same_model(states))
         noise, log_volume = self._noise(), log_prior_volume(self.prior_volume_m3)
-        scores = np.empty((obs.num_frames, len(states)))
-        for s, state in enumerate(states):
+        per_state = []
+        for state in states:
             totals = []
             for variant in self._variants(state):
                 index = ComponentIndex()
@@ -143,8 +161,8 @@ class PoseGraphFactor(Factor):
                             builder.add(component, poses[t], seen[t], None if covariance is None else covariance[t], start[t])
                     per_frame[t] = builder.evidence()
                 totals.append(per_frame)
-            scores[:, s] = self._combine(np.stack(totals))
-        return scores
+            per_state.append((np.stack(totals), {}))
+        return LinearTerms.stack(per_state, LinearTerms.combination(self.symmetry)).scores({})
 
     # ----------------------------------------------------------------------- internals
     def _variants(self, state: AssemblyState) -> tuple[AssemblyState, ...]:
@@ -152,23 +170,19 @@ class PoseGraphFactor(Factor):
             return (state,)
         return state_variants(state)
 
-    def _combine(self, totals: Array) -> Array:
-        """(K, T) variant scores -> (T,) (module docstring)."""
-        if self.symmetry == "max":
-            return totals.max(axis=0)
-        return logsumexp(totals, axis=0) - np.log(totals.shape[0])
 
     def _noise(self) -> GraphNoise:
         k = self.robust_k if self.robust_k is not None else ROBUST_DEFAULT_K.get(self.robust, 1.0)
         return GraphNoise(np.radians(self.sigma_rot_deg), self.sigma_trans_m, self.joints == "compliant",
                           np.radians(self.joint_sigma_rot_deg), self.joint_sigma_trans_m, self.robust, k)
 
-    def _evaluate(self, index: ComponentIndex, obs: PoseObservations, backend: str) -> dict[ComponentKey, Array]:
-        """(T,) log-evidence of every distinct component, components of one size in batches.
+    def _evaluate(self, index: ComponentIndex, obs: PoseObservations, backend: str,
+                  log_volume: float) -> dict[ComponentKey, Array]:
+        """(T,) log-evidence of every distinct component, components of one size in batches,
+        with prior log-volume ``log_volume``.
 
         A single observed part has evidence exactly ``-log V`` under any noise model (the
         optimum fits it exactly), so singletons skip the optimiser on either backend."""
-        log_volume = log_prior_volume(self.prior_volume_m3)
         by_size: dict[int, list[tuple[ComponentKey, Component]]] = {}
         for key, component in index:
             by_size.setdefault(component.size, []).append((key, component))
