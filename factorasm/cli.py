@@ -136,6 +136,51 @@ def _knob(text: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
+def _crossval(args: argparse.Namespace) -> int:
+    from factorasm.experiments.crossval import CrossvalPlan, default_data, run_ablation, run_crossval
+    from factorasm.experiments.executors import make_executor
+    from factorasm.experiments.protocol import FoldSettings
+    from factorasm.experiments.report import report
+
+    def progress(message: str) -> None:
+        print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+    model = load_model(args.model)
+    factors = list(model.factor_specs)
+    if not factors:
+        raise FactorasmError(f"model file {args.model} declares no [factors.NAME] table to score with")
+    factor = args.factor or factors[0]
+    if args.data is None:
+        try:
+            data = default_data(args.seed, dict(_knob(text) for text in args.knob), args.cache, progress)
+        except ValueError as error:
+            raise FactorasmError(str(error)) from None
+    elif args.knob:
+        raise FactorasmError("--knob sets the synthetic twin's difficulty; it cannot apply to --data")
+    else:
+        data = args.data
+    settings = FoldSettings(vocabulary=args.vocabulary, sequence_model=not args.framewise,
+                            outlier_nats=args.outlier_nats)
+    plan = CrossvalPlan(args.model.resolve(), Path(data).resolve(), factor, args.folds, settings, not args.no_plots)
+    start = time.perf_counter()
+    with make_executor(args.executor, args.workers, args.scheduler) as executor:
+        if args.ablation:
+            run_ablation(plan, args.out, executor, factors, ("closed", "open") if args.open else ("closed",),
+                         args.resume, progress)
+        else:
+            run_crossval(plan, args.out, executor, args.resume, progress)
+    progress(f"finished in {time.perf_counter() - start:.1f} s; results in {args.out}")
+    print(report(args.out))
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from factorasm.experiments.report import report
+
+    print(report(args.out))
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from factorasm.experiments.bench import bench_decode, bench_score, bench_symmetry
 
@@ -196,6 +241,37 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--video", required=True, help="video name, e.g. p01_efficient")
     plot.add_argument("--out", type=Path, required=True, help="PNG file to write")
     plot.set_defaults(run=_plot)
+
+    crossval = commands.add_parser("crossval", help="cross-validate a model's factor on a dataset (the paper's protocol)")
+    crossval.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
+    crossval.add_argument("--data", type=Path, default=None,
+                          help="dataset folder (default: the synthetic twin, generated once into the cache)")
+    crossval.add_argument("--out", type=Path, default=Path("runs") / "crossval", help="results folder (default %(default)s)")
+    crossval.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
+    crossval.add_argument("--folds", default="loo", help="'loo' (leave one video out, default) or a number k")
+    crossval.add_argument("--vocabulary", choices=["closed", "open"], default="closed",
+                          help="closed: states of the training labels (the paper); open: every reachable state")
+    crossval.add_argument("--framewise", action="store_true", help="decode by framewise argmax (no sequence model)")
+    crossval.add_argument("--outlier-nats", type=float, default=30.0,
+                          help="most a frame can cost a state, in nats (default %(default)s; inf: no floor)")
+    crossval.add_argument("--ablation", action="store_true",
+                          help="run every factor of the model file with and without the sequence model")
+    crossval.add_argument("--open", action="store_true", help="with --ablation: the open vocabulary too (slow)")
+    crossval.add_argument("--executor", choices=["local", "dask"], default="local", help="where folds run")
+    crossval.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s; 1: in process)")
+    crossval.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
+    crossval.add_argument("--resume", action="store_true", help="finish a run in --out, keeping its finished folds")
+    crossval.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    crossval.add_argument("--seed", type=int, default=0, help="seed of the synthetic twin (default %(default)s)")
+    crossval.add_argument("--knob", action="append", default=[], metavar="NAME=VALUE",
+                          help="a difficulty knob of the synthetic twin (repeatable)")
+    crossval.add_argument("--cache", type=Path, default=None,
+                          help="where the twin is cached (default $FACTORASM_CACHE or ~/.cache/factorasm)")
+    crossval.set_defaults(run=_crossval)
+
+    report = commands.add_parser("report", help="print a crossval run's tables as text and Markdown")
+    report.add_argument("out", type=Path, help="a crossval --out folder")
+    report.set_defaults(run=_report)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
     bench.add_argument("name", choices=["symmetry", "decode", "score", "identify"],

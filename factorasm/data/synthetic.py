@@ -5,9 +5,15 @@ head-mounted cameras, AR-tag bundles on every part, marker poses at 2 fps, one l
 is private. The twin behaves like it and is built from stated assumptions:
 
 - **Build orders** follow the chair's contact grammar: each step connects one joint of the
-  finished chair that the current state can still take, chosen at random; with probability
-  ``error_rate`` per step the builder first makes a wrong connection (a feasible joint that is
-  not in the finished chair) and undoes it, as the paper's participants sometimes did.
+  finished chair that the current state can still take. With probability ``manual_order`` it
+  is the manual's next step (the order of ``FINISHED_CHAIR``; the participants had the IKEA
+  instructions), and then with probability ``swap_rate`` the step after it instead (two steps
+  done in swapped order, as in the paper's example of the two beams on the left side);
+  otherwise a step chosen at random. With probability ``error_rate`` per step the builder
+  first makes a wrong connection (a feasible joint that is not in the finished chair) and
+  undoes it. The paper counts 10 distinct states over its 18 videos: the defaults (manual
+  order, swaps at 1% of steps, no mistakes) give 13 on seed 0 (10 and 9 on seeds 1 and 2);
+  uniform random orders gave 98.
 - **Durations**: an action lasts a log-normal time with median 11 s (the median action of the
   real Assembly101 logs in ../shared/data: 334 frames at 30 fps) and a spread of a factor
   ``exp(0.4)``. The gap before it is log-normal with median 2 s. The "youtuber" condition
@@ -33,8 +39,14 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.assembly import Action, AssemblyModel, AssemblyState, feasible_connections, load_model
-from factorasm.assembly.labels import LabelRow, parse_paper_label, rows_for_action, state_sequence
+from factorasm.assembly import Action, AssemblyModel, AssemblyState, Joint, feasible_connections, load_model
+from factorasm.assembly.labels import (
+    LabelRow,
+    actions_from_labels,
+    parse_paper_label,
+    rows_for_action,
+    state_sequence,
+)
 from factorasm.data.dataset import MarkerTable, write_dataset
 from factorasm.geometry.lie import inverse, se3_exp, se3_log
 
@@ -58,7 +70,9 @@ class TwinConfig:
     action_median_s: float = 11.0
     gap_median_s: float = 2.0
     youtuber_slowdown: float = 1.6
-    error_rate: float = 0.1
+    manual_order: float = 1.0
+    swap_rate: float = 0.01
+    error_rate: float = 0.0
     marker_noise_rot_deg: float = 1.0
     marker_noise_trans_m: float = 0.005
     dropout: float = 0.2
@@ -74,6 +88,9 @@ class TwinConfig:
         for name in ("error_rate", "dropout", "outlier_rate"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"twin knob {name} must be in [0, 1), got {getattr(self, name)}")
+        for name in ("manual_order", "swap_rate"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"twin knob {name} must be in [0, 1], got {getattr(self, name)}")
         for name in ("frame_rate_hz", "action_median_s", "gap_median_s", "youtuber_slowdown", "marker_length_m"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"twin knob {name} must be > 0, got {getattr(self, name)}")
@@ -140,9 +157,12 @@ def marker_bundles(model: AssemblyModel) -> dict[str, dict[int, Array]]:
     return bundles
 
 
-def build_actions(goal: AssemblyState, error_rate: float, rng: np.random.Generator) -> list[Action]:
-    """A random build of ``goal`` from the empty state, one joint edge per action, with wrong
-    connections that are undone at once (probability ``error_rate`` before each step)."""
+def build_actions(goal: AssemblyState, error_rate: float, rng: np.random.Generator,
+                  manual: Sequence[Joint] = (), manual_order: float = 0.0, swap_rate: float = 0.0) -> list[Action]:
+    """A build of ``goal`` from the empty state, one joint edge per action: with probability
+    ``manual_order`` the feasible step that makes the earliest joint of ``manual`` not yet made
+    (or, with probability ``swap_rate``, the second earliest), else a random feasible one;
+    wrong connections are made and undone at once (probability ``error_rate`` before each step)."""
     state, actions = AssemblyState.empty(goal.model), []
     while state.joints != goal.joints:
         options = [(a, s) for a, s in feasible_connections(state) if a.added <= goal.joints]
@@ -150,7 +170,13 @@ def build_actions(goal: AssemblyState, error_rate: float, rng: np.random.Generat
         if wrong and rng.random() < error_rate:
             mistake, _ = wrong[rng.integers(len(wrong))]
             actions += [mistake, mistake.inverse()]
-        action, state = options[rng.integers(len(options))]
+        pick = int(rng.integers(len(options)))
+        if manual and rng.random() < manual_order:
+            rank = [min((manual.index(j) for j in a.added if j in manual), default=len(manual)) for a, _ in options]
+            order = np.argsort(rank, kind="stable")
+            swap = len(order) > 1 and rank[order[1]] > rank[order[0]] and rng.random() < swap_rate
+            pick = int(order[1] if swap else order[0])
+        action, state = options[pick]
         actions.append(action)
     return actions
 
@@ -159,7 +185,9 @@ def _video(model: AssemblyModel, goal: AssemblyState, bundles: dict[str, dict[in
            cameras: dict[str, Array], condition: str, config: TwinConfig,
            rng: np.random.Generator) -> tuple[dict[str, MarkerTable], list[LabelRow]]:
     slow = config.youtuber_slowdown if condition == "youtuber" else 1.0
-    actions = build_actions(goal, config.error_rate, rng)
+    manual = [j for step in actions_from_labels([parse_paper_label(t) for t in FINISHED_CHAIR], model)
+              for j in sorted(step.action.added)]
+    actions = build_actions(goal, config.error_rate, rng, manual, config.manual_order, config.swap_rate)
     # Timeline: (start, end) of each action, in seconds.
     intervals, t = [], 0.0
     for _ in actions:

@@ -62,7 +62,7 @@ class ActionVocabulary:
         before = AssemblyState.empty(model) if previous is None else self.states[previous]
         after = self.states[state]
         target = after.canonical_key()
-        for action, successor in _single_steps(before):
+        for action, successor in single_steps(before):
             if successor.canonical_key() == target:
                 return action
         return after - before
@@ -78,7 +78,7 @@ class ActionVocabulary:
         return action_labels(state_labels, self)
 
 
-def _single_steps(state: AssemblyState) -> Iterator[tuple[Action, AssemblyState]]:
+def single_steps(state: AssemblyState) -> Iterator[tuple[Action, AssemblyState]]:
     """Single-edge connections and disconnections of ``state``, with the states they lead to."""
     yield from feasible_connections(state)
     by_edge: dict[tuple[str, str], list] = {}

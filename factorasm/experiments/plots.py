@@ -3,23 +3,22 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from factorasm.assembly.labels import state_sequence
 from factorasm.data.dataset import Dataset, Video
+from factorasm.segmental.segments import labels_to_segments
 
 
 def plot_video(dataset: Dataset, video: Video, out: str | Path) -> Path:
     """Write a PNG of one video: the fused position (x, y, z) of every part over time, one line
     per part, the number of marker detections per frame, and the true assembly segments shaded
     and numbered (segment k holds the state after the k-th labelled action)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot
-
+    pyplot = _pyplot()
     times, observations = dataset.part_observations(video)
     states = state_sequence(video.labels, dataset.model)
     ends = sorted({row.end for row in video.labels})
@@ -46,9 +45,72 @@ def plot_video(dataset: Dataset, video: Video, out: str | Path) -> Path:
                      ha="center", va="bottom", fontsize=7)
     axes[0].legend(loc="upper left", fontsize=7, ncol=3)
     figure.suptitle(f"{dataset.name} / {video.name}: fused part positions and true segments (s_k, joints)", y=0.995)
-    figure.tight_layout()
+    return _save(figure, out)
+
+
+def plot_segments(truth: NDArray[np.intp], predicted: NDArray[np.intp], out: str | Path, title: str = "",
+                  frame_rate_hz: float | None = None) -> Path:
+    """Write a PNG of one video's true and predicted assembly segments on a time axis (two
+    bars of coloured segments, each labelled with its state index, as the paper's chair
+    figure). Labels are candidate-state indices (``candidates.json`` of the run)."""
+    pyplot = _pyplot()
+    scale = 1.0 / frame_rate_hz if frame_rate_hz else 1.0
+    states = np.unique(np.concatenate([truth, predicted]))
+    colours = pyplot.get_cmap("tab20")(np.linspace(0, 1, max(len(states), 2)))
+    colour = {int(s): colours[k % len(colours)] for k, s in enumerate(states)}
+    figure, axis = pyplot.subplots(figsize=(11, 2.4))
+    for row, (name, labels) in enumerate((("predicted", predicted), ("true", truth))):
+        for state, first, last in labels_to_segments(labels):
+            start, width = first * scale, (last - first + 1) * scale
+            axis.broken_barh([(start, width)], (row - 0.4, 0.8), facecolors=colour[int(state)], edgecolor="white")
+            if width >= 0.02 * len(labels) * scale:
+                axis.text(start + width / 2, row, f"s{int(state)}", ha="center", va="center", fontsize=7)
+    axis.set_yticks([0, 1], ["predicted", "true"])
+    axis.set_xlabel("time (s)" if frame_rate_hz else "frame")
+    axis.set_xlim(0, len(truth) * scale)
+    axis.set_title(title, fontsize=9)
+    return _save(figure, out)
+
+
+def plot_confusion(truths: Sequence[NDArray[np.intp]], predictions: Sequence[NDArray[np.intp]], out: str | Path) -> Path:
+    """Write a PNG of the per-state confusion matrix over all frames of all videos: row ``i``,
+    column ``j`` is the share of frames of true state ``i`` predicted as ``j`` (rows sum to 1)."""
+    pyplot = _pyplot()
+    truth, predicted = np.concatenate(truths), np.concatenate(predictions)
+    states = np.unique(np.concatenate([truth, predicted]))
+    index = {int(s): k for k, s in enumerate(states)}
+    counts = np.zeros((len(states), len(states)))
+    np.add.at(counts, ([index[int(s)] for s in truth], [index[int(s)] for s in predicted]), 1)
+    shares = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1)
+    size = min(3 + 0.35 * len(states), 16)
+    figure, axis = pyplot.subplots(figsize=(size, size))
+    image = axis.imshow(shares, cmap="Blues", vmin=0, vmax=1)
+    ticks = np.arange(len(states))
+    axis.set_xticks(ticks, [f"s{s}" for s in states], rotation=90, fontsize=7)
+    axis.set_yticks(ticks, [f"s{s}" for s in states], fontsize=7)
+    axis.set_xlabel("predicted state")
+    axis.set_ylabel("true state")
+    figure.colorbar(image, ax=axis, fraction=0.046, label="share of the true state's frames")
+    axis.set_title(f"confusion over {len(truth)} frames", fontsize=9)
+    return _save(figure, out)
+
+
+def _pyplot():
+    """matplotlib's pyplot on the headless Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot
+
+    return pyplot
+
+
+def _save(figure, out: str | Path) -> Path:
+    from matplotlib import pyplot
+
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    figure.tight_layout()
     figure.savefig(out, dpi=100)
     pyplot.close(figure)
     return out

@@ -42,6 +42,8 @@ class Factor(ABC):
     # per symmetric variant names them in ``linear`` and returns the terms.
     linear: ClassVar[tuple[str, ...]] = ()
     """Names of the parameters the score is linear in, as :meth:`linear_values` gives them."""
+    linear_positive: ClassVar[tuple[str, ...]] = ()
+    """Those of them that must stay > 0."""
 
     def linear_terms(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> LinearTerms:
         """Offset and terms with ``score = combine_k(offset + sum_j theta_j term_j)``."""

@@ -50,6 +50,7 @@ class PairwiseTranslationFactor(Factor):
         check_choice(self.symmetry, "symmetry", ("max", "logsumexp", "representative"))
 
     linear: ClassVar[tuple[str, ...]] = ("lam", "alpha")
+    linear_positive: ClassVar[tuple[str, ...]] = ("lam",)
 
     def score(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> Array:
         """(T, S) feature values (module docstring)."""

@@ -43,6 +43,8 @@ class _LogPartition(torch.autograd.Function):
     def forward(ctx, scores: torch.Tensor, weights: torch.Tensor, crf: SemiMarkovCRF,
                 lengths: np.ndarray) -> torch.Tensor:
         model = crf.with_weights(*weights.detach().tolist())
+        if not any(ctx.needs_input_grad[:2]):  # no gradient wanted: the forward pass alone
+            return torch.as_tensor(np.atleast_1d(model.log_partition(scores.detach().numpy(), lengths)))
         posterior = model.posterior(scores.detach().numpy(), lengths)
         ctx.save_for_backward(torch.from_numpy(model.w_obs * posterior.frames()),
                               torch.from_numpy(posterior.expected_terms()))

@@ -1,0 +1,349 @@
+"""Cross-validation runs: the paper's leave-one-video-out protocol end to end, on disk.
+
+``run_crossval`` prepares every video once (fused poses, frame truths, factor terms; in
+parallel), then runs the folds (:func:`~factorasm.experiments.protocol.run_fold`) on an
+executor and writes, under ``out``:
+
+- ``config.json``: model, data, factor and its parameters, fold settings, library versions;
+- ``candidates.json``: the corpus states that predictions index (``StateVocabulary`` JSON);
+- ``folds/fold_NN.json``: one file per finished fold, written atomically (a temporary file
+  renamed into place), so a crash loses no finished fold and ``resume=True`` skips them;
+- ``predictions/VIDEO.csv``: per frame, time and true and predicted state and action labels;
+- ``per_video.csv``: every metric of every test video, with its fold and out-of-vocabulary rate;
+- ``summary.csv``: the paper's table, rows ``assembly`` and ``action``, columns ``Accuracy``,
+  ``Edit Score`` and ``Overlap Score``, each ``mean+/-std`` over videos (population std);
+- ``plots/VIDEO.png`` (true vs predicted segments) and ``plots/confusion.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import os
+import platform
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from factorasm.assembly import StateVocabulary, load_model
+from factorasm.data.dataset import Dataset, load_dataset
+from factorasm.errors import FactorasmError
+from factorasm.experiments.actions import ActionVocabulary
+from factorasm.experiments.corpus import Corpus, candidate_states, prepare_video, single_step_moves
+from factorasm.experiments.executors import Executor
+from factorasm.experiments.metrics import format_mean_std
+from factorasm.experiments.protocol import FoldResult, FoldSettings, VideoData, run_fold
+from factorasm.factors.base import Factor, factors_from_model
+
+SUMMARY_COLUMNS = {"Accuracy": "accuracy", "Edit Score": "edit", "Overlap Score": "overlap"}
+METRICS = ("accuracy", "edit", "overlap", "f1@10", "f1@25", "f1@50")
+Progress = Callable[[str], None]
+
+
+class CrossvalError(FactorasmError):
+    """A cross-validation run that could not finish; finished folds stay on disk."""
+
+
+@dataclass(frozen=True)
+class CrossvalPlan:
+    """What a run does: the model file (its factor tables define the factors; its parts must be
+    the dataset's), the dataset folder, the factor (by its model-file name), the folds
+    (``"loo"`` or a number k of interleaved folds), the fold settings, and whether to plot."""
+
+    model: Path
+    data: Path
+    factor_name: str
+    folds: str = "loo"
+    settings: FoldSettings = field(default_factory=FoldSettings)
+    plots: bool = True
+
+
+def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume: bool = False,
+                 progress: Progress = lambda message: None, corpus: Corpus | None = None) -> dict[str, dict[str, str]]:
+    """Run ``plan`` into ``out`` (module docstring) and return the summary table
+    ``{row: {column: "mean+/-std"}}``. ``corpus``: videos already prepared for this plan's
+    factor and vocabulary (:func:`prepare_corpus`; runs that differ only in fold settings share
+    one). Raises :class:`CrossvalError` naming the failed folds (after writing every other
+    fold) if any fold raises."""
+    out = Path(out)
+    dataset = _load(str(plan.data))
+    factor = _factor(plan.model, dataset, plan.factor_name)
+    groups = fold_groups([v.name for v in dataset.videos], plan.folds)
+    _claim(out, _config(plan, dataset, factor, groups), resume)
+    pending = [k for k in range(len(groups)) if not (out / "folds" / f"fold_{k:02d}.json").exists()]
+    progress(f"{out}: {len(groups)} folds, {len(pending)} to run")
+    if pending:
+        corpus = corpus or prepare_corpus(plan, executor, progress)
+        corpus.candidates.to_json(out / "candidates.json")
+        failures = _run_folds(corpus, groups, pending, factor, plan.settings, executor, out, progress)
+        if failures:
+            raise CrossvalError(f"{len(failures)} of {len(groups)} folds failed; the others are in {out / 'folds'}; "
+                                + "; ".join(f"fold {k} ({', '.join(groups[k])}): {error!r}" for k, error in failures))
+    results = load_fold_results(out)
+    actions = ActionVocabulary(StateVocabulary.from_json(dataset.model, out / "candidates.json"))
+    write_outputs(out, results, actions, plan.plots, dataset.frame_rate_hz)
+    return summary_table(results)
+
+
+def prepare_corpus(plan: CrossvalPlan, executor: Executor, progress: Progress = lambda message: None) -> Corpus:
+    """Every video of ``plan.data`` prepared for ``plan``'s factor and vocabulary, on the executor."""
+    dataset = _load(str(plan.data))
+    factor = _factor(plan.model, dataset, plan.factor_name)
+    candidates = candidate_states(dataset, plan.settings.vocabulary)
+    progress(f"preparing {len(dataset.videos)} videos for {factor.name} over {len(candidates)} candidate states")
+    return _prepare(dataset, plan, factor, candidates, executor, progress)
+
+
+def fold_groups(videos: Sequence[str], folds: str) -> list[list[str]]:
+    """Test videos of each fold: ``"loo"``, one per video; ``"k"`` (a number), video ``i`` in
+    fold ``i mod k``."""
+    if folds == "loo":
+        return [[v] for v in videos]
+    try:
+        k = int(folds)
+    except ValueError:
+        raise CrossvalError(f"--folds must be 'loo' or a number of folds, got {folds!r}") from None
+    if not 2 <= k <= len(videos):
+        raise CrossvalError(f"--folds {k}: need 2 <= k <= {len(videos)} (the number of videos)")
+    return [list(videos[f::k]) for f in range(k)]
+
+
+@lru_cache(maxsize=4)
+def _load(root: str) -> Dataset:
+    """The dataset, loaded once per process (workers prepare videos from the folder)."""
+    return load_dataset(root)
+
+
+def _factor(model_path: Path, dataset: Dataset, name: str) -> Factor:
+    """The factor ``name`` as the model file declares it, checked against the dataset's model."""
+    model = load_model(model_path)
+    if model.fingerprint != dataset.model.fingerprint:
+        raise CrossvalError(f"model file {model_path} describes another assembly than the dataset's model "
+                            f"{dataset.model_path} (parts, contacts or rules differ)")
+    factors = factors_from_model(model)
+    if name not in factors:
+        raise CrossvalError(f"model file {model_path} declares no factor {name!r}; "
+                            f"it declares: {', '.join(factors) or 'none'} (add a [factors.{name}] table)")
+    return factors[name]
+
+
+def _config(plan: CrossvalPlan, dataset: Dataset, factor: Factor, groups: list[list[str]]) -> dict[str, object]:
+    """Everything that determines the results, and the versions that produced them."""
+    import gtsam
+    import scipy
+    import torch
+
+    from factorasm import __version__
+
+    return {
+        "model": str(plan.model), "model_fingerprint": dataset.model.fingerprint,
+        "data": str(plan.data), "data_manifest_sha256": hashlib.sha256((plan.data / "dataset.json").read_bytes()).hexdigest(),
+        "factor": factor.name, "factor_parameters": factor.parameters(), "folds": groups,
+        "settings": dataclasses.asdict(plan.settings),
+        "versions": {"factorasm": __version__, "python": platform.python_version(), "numpy": np.__version__,
+                     "scipy": scipy.__version__, "gtsam": getattr(gtsam, "__version__", "unknown"),
+                     "torch": torch.__version__},
+    }
+
+
+def _claim(out: Path, config: dict[str, object], resume: bool) -> None:
+    """Create ``out`` for this config, or check that its earlier run had the same one."""
+    path = out / "config.json"
+    if path.exists():
+        earlier = json.loads(path.read_text())
+        same = {k: v for k, v in earlier.items() if k != "versions"} == {k: v for k, v in config.items() if k != "versions"}
+        if not resume:
+            raise CrossvalError(f"{out} already holds a run; pass --resume to finish it, or choose another --out")
+        if not same:
+            changed = sorted(k for k in config if k != "versions" and earlier.get(k) != config[k])
+            raise CrossvalError(f"{out} holds a run with another configuration (differs in: {', '.join(changed)}); "
+                                f"choose another --out")
+    (out / "folds").mkdir(parents=True, exist_ok=True)
+    _atomic_write(path, json.dumps(config, indent=1, default=str))
+
+
+def _prepare(dataset: Dataset, plan: CrossvalPlan, factor: Factor, candidates: StateVocabulary,
+             executor: Executor, progress: Progress) -> Corpus:
+    """Every video's :class:`VideoData`, prepared on the executor."""
+    names = [v.name for v in dataset.videos]
+    tasks = [(str(plan.data), name, factor, candidates) for name in names]
+    videos: dict[int, VideoData] = {}
+    for index, result in executor.run(_prepare_task, tasks):
+        if isinstance(result, BaseException):
+            raise CrossvalError(f"preparing video {names[index]} failed: {result!r}") from result
+        videos[index] = result
+        progress(f"prepared {len(videos)}/{len(names)} videos ({names[index]}: {len(result.times)} frames)")
+    allowed = single_step_moves(candidates) if plan.settings.vocabulary == "open" else np.zeros((0, 0), bool)
+    return Corpus(candidates, [videos[k] for k in range(len(names))], allowed)
+
+
+def _prepare_task(root: str, name: str, factor: Factor, candidates: StateVocabulary) -> VideoData:
+    return prepare_video(_load(root), name, factor, candidates)
+
+
+def _run_folds(corpus: Corpus, groups: list[list[str]], pending: list[int], factor: Factor,
+               settings: FoldSettings, executor: Executor, out: Path, progress: Progress) -> list[tuple[int, BaseException]]:
+    """Run the pending folds, writing each as it finishes; the failures."""
+    by_name = {v.name: v for v in corpus.videos}
+    allowed = corpus.allowed if settings.vocabulary == "open" else None
+    tasks = []
+    for k in pending:
+        tests = [by_name[name] for name in groups[k]]
+        training = [v for v in corpus.videos if v.name not in groups[k]]
+        tasks.append((tests, training, factor, corpus.candidates, settings, allowed))
+    failures = []
+    done = 0
+    for index, result in executor.run(run_fold, tasks):
+        fold = pending[index]
+        if isinstance(result, BaseException):
+            failures.append((fold, result))
+            progress(f"fold {fold} ({', '.join(groups[fold])}) FAILED: {result!r}")
+            continue
+        _atomic_write(out / "folds" / f"fold_{fold:02d}.json", json.dumps([_result_record(fold, r) for r in result]))
+        done += 1
+        accuracy = np.mean([r.metrics["assembly"]["accuracy"] for r in result])
+        progress(f"fold {done}/{len(pending)} done: {', '.join(groups[fold])} (assembly accuracy {accuracy:.1f})")
+    return failures
+
+
+def _result_record(fold: int, result: FoldResult) -> dict[str, object]:
+    record = dataclasses.asdict(result)
+    record["fold"] = fold
+    record["predicted"] = result.predicted.tolist()
+    record["truth"] = result.truth.tolist()
+    return record
+
+
+def load_fold_results(out: str | Path) -> list[dict[str, object]]:
+    """Every finished test video's record (fold, predictions, metrics, ...), in fold order."""
+    records = []
+    for path in sorted((Path(out) / "folds").glob("fold_*.json")):
+        records.extend(json.loads(path.read_text()))
+    return records
+
+
+def summary_table(records: Sequence[dict[str, object]]) -> dict[str, dict[str, str]]:
+    """``{"assembly" | "action": {column: "mean+/-std"}}`` over the test videos."""
+    return {row: {column: format_mean_std([r["metrics"][row][key] for r in records])
+                  for column, key in SUMMARY_COLUMNS.items()} for row in ("assembly", "action")}
+
+
+def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: ActionVocabulary, plots: bool,
+                  frame_rate_hz: float | None = None) -> None:
+    """``summary.csv``, ``per_video.csv``, ``predictions/`` and (``plots``) ``plots/``."""
+    table = summary_table(records)
+    rows = [["name", *SUMMARY_COLUMNS]] + [[row, *table[row].values()] for row in ("assembly", "action")]
+    _atomic_write(out / "summary.csv", _csv_text(rows))
+    header = ["video", "fold", "out_of_vocabulary", "vocabulary_size", "w_obs", "parameters", "seconds"]
+    header += [f"{row}_{metric}" for row in ("assembly", "action") for metric in METRICS]
+    lines = [header]
+    for r in records:
+        lines.append([r["video"], r["fold"], f"{r['out_of_vocabulary']:.4f}", r["vocabulary_size"], r["w_obs"],
+                      json.dumps(r["parameters"]), f"{r['seconds']:.2f}"]
+                     + [f"{r['metrics'][row][metric]:.2f}" for row in ("assembly", "action") for metric in METRICS])
+    _atomic_write(out / "per_video.csv", _csv_text(lines))
+    (out / "predictions").mkdir(exist_ok=True)
+    for r in records:
+        predicted, truth = np.array(r["predicted"]), np.array(r["truth"])
+        columns = zip(truth, predicted, actions.frame_labels(truth), actions.frame_labels(predicted))
+        rows = [["frame", "true_state", "predicted_state", "true_action", "predicted_action"]]
+        rows += [[t, *map(int, values)] for t, values in enumerate(columns)]
+        _atomic_write(out / "predictions" / f"{r['video']}.csv", _csv_text(rows))
+    if plots:
+        from factorasm.experiments.plots import plot_confusion, plot_segments
+
+        for r in records:
+            plot_segments(np.array(r["truth"]), np.array(r["predicted"]), out / "plots" / f"{r['video']}.png",
+                          frame_rate_hz=frame_rate_hz, title=f"{r['video']}: assembly accuracy {r['metrics']['assembly']['accuracy']:.1f}, "
+                                f"edit {r['metrics']['assembly']['edit']:.1f}")
+        plot_confusion([np.array(r["truth"]) for r in records], [np.array(r["predicted"]) for r in records],
+                       out / "plots" / "confusion.png")
+
+
+def _csv_text(rows: Sequence[Sequence[object]]) -> str:
+    buffer = _Lines()
+    csv.writer(buffer, lineterminator="\n").writerows(rows)
+    return "".join(buffer.lines)
+
+
+class _Lines:
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def write(self, text: str) -> None:
+        self.lines.append(text)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def default_data(seed: int, knobs: dict[str, str], cache: str | Path | None = None,
+                 progress: Progress = lambda message: None) -> Path:
+    """The synthetic twin for ``seed`` and ``knobs``, generated once into the cache folder
+    (``cache``, else ``$FACTORASM_CACHE``, else ``~/.cache/factorasm``) and reused."""
+    from factorasm.data.synthetic import TwinConfig, config_dict, simulate_ikea_chair
+
+    config = TwinConfig.with_knobs(knobs)
+    digest = hashlib.sha256(json.dumps(config_dict(config), sort_keys=True).encode()).hexdigest()[:12]
+    root = Path(cache or os.environ.get("FACTORASM_CACHE") or Path.home() / ".cache" / "factorasm")
+    target = root / f"ikea_chair_twin-seed{seed}-{digest}"
+    if not (target / "dataset.json").exists():
+        progress(f"generating the synthetic twin into {target}")
+        root.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=root, prefix=".twin-"))
+        simulate_ikea_chair(staging, seed, config)
+        try:
+            os.replace(staging, target)
+        except OSError:  # another run finished it first
+            import shutil
+
+            shutil.rmtree(staging, ignore_errors=True)
+    return target
+
+
+ABLATION_COLUMNS = ("factor", "decoding", "vocabulary", "assembly Accuracy", "assembly Edit Score",
+                    "assembly Overlap Score", "action Accuracy", "action Edit Score", "action Overlap Score",
+                    "out-of-vocabulary frames")
+
+
+def run_ablation(plan: CrossvalPlan, out: str | Path, executor: Executor, factors: Sequence[str],
+                 vocabularies: Sequence[str] = ("closed",), resume: bool = False,
+                 progress: Progress = lambda message: None) -> list[dict[str, str]]:
+    """The same folds for each factor in ``factors``, each with the sequence model and with
+    framewise argmax, for each vocabulary: one run per cell under ``out/ablation/``, and the
+    table ``out/ablation.csv`` (rows as :data:`ABLATION_COLUMNS`)."""
+    out = Path(out)
+    rows = []
+    for factor_name in factors:
+        for vocabulary in vocabularies:
+            corpus = None
+            for sequence_model in (True, False):
+                settings = dataclasses.replace(plan.settings, vocabulary=vocabulary, sequence_model=sequence_model)
+                cell = dataclasses.replace(plan, factor_name=factor_name, settings=settings)
+                decoding = "semi-Markov" if sequence_model else "framewise argmax"
+                folder = out / "ablation" / f"{factor_name}-{vocabulary}-{'segmental' if sequence_model else 'framewise'}"
+                if corpus is None and not (resume and (folder / "summary.csv").exists()):
+                    corpus = prepare_corpus(cell, executor, progress)
+                table = run_crossval(cell, folder, executor, resume, progress, corpus)
+                oov = np.mean([r["out_of_vocabulary"] for r in load_fold_results(folder)])
+                rows.append(dict(zip(ABLATION_COLUMNS, [
+                    factor_name, decoding, vocabulary, *table["assembly"].values(), *table["action"].values(),
+                    f"{100 * oov:.1f}%"])))
+    _atomic_write(out / "ablation.csv", _csv_text([list(ABLATION_COLUMNS)] + [list(r.values()) for r in rows]))
+    return rows

@@ -1,0 +1,111 @@
+"""Where cross-validation tasks run: in this process, in local worker processes, or on Dask.
+
+An executor maps a picklable function over task arguments and yields ``(index, result)`` as
+tasks finish, or ``(index, exception)`` for a task that raised, so that a caller can keep every
+finished result when another task fails. gtsam holds the GIL and its custom factors do not
+pickle, so workers are processes and tasks carry numpy arrays and plain objects.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any, Self
+
+from factorasm.errors import FactorasmError
+
+EXECUTORS = ("local", "dask")
+
+
+class Executor:
+    """Runs tasks one after another in this process (``workers=1``, the reference)."""
+
+    workers = 1
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def run(self, function: Callable[..., Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        """``(index, result or exception)`` per task, as tasks finish."""
+        for index, arguments in enumerate(tasks):
+            try:
+                yield index, function(*arguments)
+            except Exception as error:  # noqa: BLE001 - reported to the caller per task
+                yield index, error
+
+
+class LocalExecutor(Executor):
+    """``workers`` spawned processes (``concurrent.futures``)."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def __enter__(self) -> Self:
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._pool is not None
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def run(self, function: Callable[..., Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        assert self._pool is not None, "use the executor in a with block"
+        futures = {self._pool.submit(function, *arguments): index for index, arguments in enumerate(tasks)}
+        for future in as_completed(futures):
+            error = future.exception()
+            yield futures[future], error if error is not None else future.result()
+
+
+class DaskExecutor(Executor):
+    """A Dask distributed client: of the scheduler at ``address``, or of a fresh
+    ``LocalCluster`` of ``workers`` single-threaded worker processes. Workers must be able to
+    import factorasm and read the dataset folder."""
+
+    def __init__(self, workers: int, address: str | None = None) -> None:
+        self.workers, self.address = workers, address
+        self._client: Any = None
+        self._cluster: Any = None
+
+    def __enter__(self) -> Self:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise FactorasmError("--executor dask needs dask's distributed package: "
+                                 "pip install 'factorasm[dask]'") from None
+        if self.address:
+            self._client = Client(self.address)
+        else:
+            self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=None)
+            self._client = Client(self._cluster)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    def run(self, function: Callable[..., Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        from distributed import as_completed as dask_completed
+
+        futures = [self._client.submit(function, *arguments, pure=False) for arguments in tasks]
+        index = {future.key: k for k, future in enumerate(futures)}
+        for future in dask_completed(futures):
+            error = future.exception()
+            yield index[future.key], error if error is not None else future.result()
+
+
+def make_executor(kind: str, workers: int, address: str | None = None) -> Executor:
+    """``"local"`` (``workers`` processes; 1: this process) or ``"dask"``."""
+    if kind not in EXECUTORS:
+        raise FactorasmError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
+    if workers < 1:
+        raise FactorasmError(f"workers must be >= 1, got {workers}")
+    if kind == "dask":
+        return DaskExecutor(workers, address)
+    return Executor() if workers == 1 else LocalExecutor(workers)

@@ -1,0 +1,219 @@
+"""One cross-validation fold of the paper's protocol (Jones et al., Sec. V-A): fit on the
+training videos, decode the held-out one.
+
+Everything a fold learns comes from its training videos only:
+
+- **Vocabulary.** ``"closed"`` (the paper's): the states attested in the training labels, so a
+  test state never seen in training cannot be predicted (its frames are the test video's
+  out-of-vocabulary rate; the authors' code built the vocabulary from all videos, test ones
+  included, which leaks). ``"open"``: every candidate state of the corpus (the model's
+  reachable states), with transitions smoothed over single connect/disconnect steps.
+- **Factor parameters** (the paper's alpha and lambda, or the pose graph's prior volume): the
+  parameters the factor's score is linear in (:mod:`factorasm.factors.terms`), by maximum
+  framewise conditional likelihood on the training frames,
+  ``max_theta sum_t [f_theta(y_t, s_t) - log sum_s exp f_theta(y_t, s)]``, with L-BFGS-B.
+- **Sequence model**: transitions, start/end priors and durations counted over the training
+  segments (:func:`~factorasm.segmental.fit_crf`), then the observation weight ``w_obs`` by
+  the training conditional log-likelihood of the segmental model over a grid.
+
+**Outlier frames.** One badly fused part pose (a marker outlier no other estimate of the part
+outvotes) can put the true state thousands of nats below the best in a frame, and a segment
+sums its frames: one such frame decides a whole segment. Each frame's score is therefore a
+mixture with an outlier process that explains the frame as well as its best state does, at
+prior probability ``e^-C``: ``f'(t, s) = logaddexp(f(t, s), max_s' f(t, s') - C)``, so a frame
+costs a state at most ``C`` nats (``outlier_nats``). The factor's parameters are fitted on the
+training frames whose true state is within ``C`` of the best at the model file's values
+(a trimmed likelihood: outlier frames would otherwise decide the fit).
+
+Scores are computed once per video for all candidate states (:class:`VideoData`); a fold
+selects its vocabulary's columns. A state's score does not depend on which other states are
+scored, so this is the same as scoring the fold's vocabulary only: no information flows from the
+test video into training.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize
+from scipy.special import logsumexp, softmax
+
+from factorasm.assembly import StateVocabulary
+from factorasm.errors import FactorConfigError
+from factorasm.experiments.actions import ActionVocabulary, assembly_and_action_report
+from factorasm.factors.base import Factor
+from factorasm.factors.terms import LinearTerms
+from factorasm.segmental import fit_crf
+from factorasm.segmental.learning import grid_search
+
+Array = NDArray[np.float64]
+VOCABULARIES = ("closed", "open")
+W_OBS_GRID = (0.05, 0.1, 0.2, 0.5, 1.0)
+"""Observation weights tried per fold. Framewise-calibrated scores counted once per frame
+overweight the observations of a segment whose frames are far from independent."""
+
+
+@dataclass(frozen=True)
+class VideoData:
+    """A video ready for folds: frame ``times`` (T,), ``truth`` (T,) indices into the corpus
+    candidates, and the factor's :class:`LinearTerms` over all candidates."""
+
+    name: str
+    times: Array
+    truth: NDArray[np.intp]
+    terms: LinearTerms
+
+
+@dataclass(frozen=True)
+class FoldSettings:
+    """What a fold does: ``vocabulary`` ``"closed"`` or ``"open"``; ``sequence_model`` False
+    decodes by framewise argmax (the ablation); ``fit_factor`` False keeps the model file's
+    parameter values; ``durations`` a family of :mod:`factorasm.segmental.durations`;
+    ``outlier_nats`` the most a frame can cost a state (module docstring; ``inf``: no floor)."""
+
+    vocabulary: str = "closed"
+    outlier_nats: float = 30.0
+    sequence_model: bool = True
+    fit_factor: bool = True
+    durations: str = "histogram"
+    w_obs_grid: tuple[float, ...] = W_OBS_GRID
+
+    def __post_init__(self) -> None:
+        if self.vocabulary not in VOCABULARIES:
+            raise FactorConfigError(f"vocabulary must be one of {', '.join(VOCABULARIES)}, got {self.vocabulary!r}",
+                                    "vocabulary")
+
+
+@dataclass
+class FoldResult:
+    """The held-out video's predictions (corpus candidate indices) and metrics, and what the
+    fold learned."""
+
+    video: str
+    predicted: NDArray[np.intp]
+    truth: NDArray[np.intp]
+    metrics: dict[str, dict[str, float]]
+    out_of_vocabulary: float
+    vocabulary_size: int
+    parameters: dict[str, float]
+    w_obs: float
+    seconds: float
+
+
+def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: Factor,
+             candidates: StateVocabulary, settings: FoldSettings,
+             allowed: NDArray[np.bool_] | None = None) -> list[FoldResult]:
+    """Fit on ``training``, decode each of ``tests`` (module docstring). ``candidates`` are the
+    corpus states the videos' ``truth`` and terms index; ``allowed`` (C, C) the single-step
+    moves between them (used by the open vocabulary)."""
+    start = time.perf_counter()
+    columns = _attested(training) if settings.vocabulary == "closed" else np.arange(len(candidates))
+    position = np.full(len(candidates), -1, dtype=np.intp)
+    position[columns] = np.arange(len(columns))
+    train_labels = [position[v.truth] for v in training]
+    train_terms = [v.terms.select(states=columns) for v in training]
+    values = factor.linear_values()
+    if settings.fit_factor:
+        inliers = [_within(t.scores(values), y, settings.outlier_nats) for t, y in zip(train_terms, train_labels)]
+        values = fit_linear_values(factor, [t.select(frames=k) for t, k in zip(train_terms, inliers)],
+                                   [y[k] for y, k in zip(train_labels, inliers)])
+    crf = None
+    if settings.sequence_model:
+        open_moves = allowed is not None and settings.vocabulary == "open"
+        longest = max(_longest_segment(y) for y in train_labels)
+        crf = fit_crf(train_labels, len(columns), max_duration=2 * longest, durations=settings.durations,
+                      transition_smoothing=0.1 if open_moves else 0.0,
+                      allowed=allowed[np.ix_(columns, columns)] if open_moves else None)
+        train_scores = [floor_scores(t.scores(values), settings.outlier_nats) for t in train_terms]
+        crf = grid_search(crf, train_scores, train_labels, {"w_obs": settings.w_obs_grid}).crf
+    fitted = time.perf_counter() - start
+    actions = ActionVocabulary(candidates)
+    results = []
+    for test in tests:
+        began = time.perf_counter()
+        scores = floor_scores(test.terms.select(states=columns).scores(values), settings.outlier_nats)
+        predicted = columns[crf.decode(scores) if crf is not None else scores.argmax(axis=1)]
+        results.append(FoldResult(
+            video=test.name, predicted=predicted, truth=test.truth,
+            metrics=assembly_and_action_report(predicted, test.truth, actions),
+            out_of_vocabulary=float(np.mean(position[test.truth] < 0)), vocabulary_size=len(columns),
+            parameters=dict(values), w_obs=crf.w_obs if crf is not None else 1.0,
+            seconds=fitted + time.perf_counter() - began))
+    return results
+
+
+def fit_linear_values(factor: Factor, terms: Sequence[LinearTerms], labels: Sequence[NDArray[np.intp]]) -> dict[str, float]:
+    """The factor's linear parameters maximising the framewise conditional log-likelihood of
+    ``labels`` (module docstring), from its current values, with L-BFGS-B; a factor's
+    positive parameters (the pairwise ``lam``) are kept above 1e-9. The objective is exact
+    for ``max`` over variants (its gradient is that of the best variant's terms)."""
+    names = list(factor.linear)
+    if not names:
+        return {}
+    start = np.array([factor.linear_values()[n] for n in names])
+    bounds = [(1e-9, None) if n in factor.linear_positive else (None, None) for n in names]
+
+    def objective(theta: Array) -> tuple[float, Array]:
+        total, gradient = 0.0, np.zeros(len(names))
+        for term, y in zip(terms, labels):
+            value, grad = _framewise_cll(term, y, dict(zip(names, theta)), names)
+            total += value
+            gradient += grad
+        return -total, -gradient
+
+    result = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=bounds)
+    return dict(zip(names, map(float, result.x)))
+
+
+def _framewise_cll(terms: LinearTerms, labels: NDArray[np.intp], values: Mapping[str, float],
+                   names: Sequence[str]) -> tuple[float, Array]:
+    """``sum_t f(y_t, s_t) - logsumexp_s f(y_t, s)`` and its gradient in ``names``."""
+    per_variant = terms.variant_scores(values)  # (T, S, K)
+    if terms.symmetry == "max":
+        best = per_variant.argmax(axis=-1)
+        scores = np.take_along_axis(per_variant, best[..., None], axis=-1)[..., 0]
+        weights = np.zeros_like(per_variant)
+        np.put_along_axis(weights, best[..., None], 1.0, axis=-1)
+    else:
+        scores = logsumexp(per_variant, axis=-1) - np.log(terms.variants)
+        weights = softmax(per_variant, axis=-1)
+    frames = np.arange(len(labels))
+    value = float((scores[frames, labels] - logsumexp(scores, axis=1)).sum())
+    posterior = softmax(scores, axis=1)  # (T, S)
+    gradient = np.empty(len(names))
+    for k, name in enumerate(names):
+        per_state = (weights * terms.terms[name]).sum(axis=-1)  # d f(t, s) / d theta_k
+        gradient[k] = (per_state[frames, labels] - (posterior * per_state).sum(axis=1)).sum()
+    return value, gradient
+
+
+def floor_scores(scores: Array, outlier_nats: float) -> Array:
+    """(T, S) ``logaddexp(f, max_s f - C)`` (module docstring); ``C = inf`` leaves ``f``."""
+    if not np.isfinite(outlier_nats):
+        return scores
+    return np.logaddexp(scores, scores.max(axis=1, keepdims=True) - outlier_nats)
+
+
+def _within(scores: Array, labels: NDArray[np.intp], outlier_nats: float) -> NDArray[np.intp]:
+    """Frames whose labelled state scores within ``outlier_nats`` of the frame's best."""
+    return np.flatnonzero(scores[np.arange(len(labels)), labels] >= scores.max(axis=1) - outlier_nats)
+
+
+def _attested(videos: Sequence[VideoData]) -> NDArray[np.intp]:
+    """Candidate indices attested in the videos' truths, in order of first appearance."""
+    seen: dict[int, None] = {}
+    for video in videos:
+        for state in video.truth:
+            seen.setdefault(int(state), None)
+    return np.array(list(seen), dtype=np.intp)
+
+
+def _longest_segment(labels: NDArray[np.intp]) -> int:
+    """Length of the longest run of equal labels."""
+    changes = np.flatnonzero(np.diff(labels)) + 1
+    bounds = np.concatenate([[0], changes, [len(labels)]])
+    return int(np.diff(bounds).max())
