@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
 from factorasm.assembly import reachable_states
 from factorasm.data.simulated_poses import simulate_pose_observations
 from factorasm.errors import FactorConfigError
-from factorasm.factors import PairwiseTranslationFactor, PoseGraphFactor
+from factorasm.factors import Factor, PairwiseTranslationFactor, PoseGraphFactor
 from factorasm.factors.terms import LinearTerms
 
 
@@ -38,21 +41,23 @@ def test_terms_reproduce_the_score_at_any_parameter_value(problem, factor):
     np.testing.assert_array_equal(subset.scores(values), terms.scores(values)[1:3][:, [5, 2]])
 
 
-def test_missing_values_and_unfittable_factors_are_named(problem):
+def test_missing_values_are_named_and_other_factors_score_as_they_are(problem):
     states, obs = problem
     terms = PairwiseTranslationFactor().linear_terms(obs, states)
     with pytest.raises(FactorConfigError, match="no value for linear parameter 'alpha'"):
         terms.scores({"lam": 1.0})
 
-    class Constant(PairwiseTranslationFactor):
-        name = "constant_for_test"
-        linear = ()
+    @dataclass
+    class JointCount(Factor):
+        name: ClassVar[str] = "joint_count_for_test"
+        per_joint: float = 1.0
 
-        def linear_terms(self, observations, states):
-            return super(PairwiseTranslationFactor, self).linear_terms(observations, states)
+        def score(self, observations, states):
+            return np.tile([self.per_joint * len(s.joints) for s in states], (observations.num_frames, 1))
 
-    with pytest.raises(FactorConfigError, match="has no linear parameters to fit"):
-        Constant().linear_terms(obs, states)
+    fixed = JointCount(2.0).linear_terms(obs, states)
+    assert fixed.terms == {} and fixed.offset.shape == (obs.num_frames, len(states), 1)
+    np.testing.assert_array_equal(fixed.scores({}), JointCount(2.0).score(obs, states))
 
 
 def test_padding_variants_never_win():

@@ -5,7 +5,7 @@ from __future__ import annotations
 from tests.conftest import ROOT
 
 TEST_COMMAND = 'python -m pip install torch==2.13.0 && python -m pip install -e ".[test]" && python -m pytest -q'
-MAIN_COMMAND = "python -m pip install torch==2.13.0 && python -m pip install -e . && factorasm demo models/ikea_chair.toml"
+MAIN_COMMAND = "python -m pip install torch==2.13.0 && python -m pip install -e . && factorasm crossval models/ikea_chair.toml"
 
 
 def test_readme_quick_start_has_exactly_the_two_commands():

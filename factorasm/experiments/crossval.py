@@ -155,6 +155,7 @@ def _config(plan: CrossvalPlan, dataset: Dataset, factor: Factor, groups: list[l
 def _claim(out: Path, config: dict[str, object], resume: bool) -> None:
     """Create ``out`` for this config, or check that its earlier run had the same one."""
     path = out / "config.json"
+    config = json.loads(json.dumps(config, default=str))  # as it reads back
     if path.exists():
         earlier = json.loads(path.read_text())
         same = {k: v for k, v in earlier.items() if k != "versions"} == {k: v for k, v in config.items() if k != "versions"}

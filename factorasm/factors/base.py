@@ -46,8 +46,11 @@ class Factor(ABC):
     """Those of them that must stay > 0."""
 
     def linear_terms(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> LinearTerms:
-        """Offset and terms with ``score = combine_k(offset + sum_j theta_j term_j)``."""
-        raise FactorConfigError(f"factor {self.name!r} has no linear parameters to fit")
+        """Offset and terms with ``score = combine_k(offset + sum_j theta_j term_j)``. By default
+        the score itself, with no terms: a factor that declares no ``linear`` parameters is used
+        as it is, never fitted."""
+        scores = self.score(observations, states)
+        return LinearTerms.stack([(scores[:, s][None], {}) for s in range(scores.shape[1])], "max")
 
     def linear_values(self) -> dict[str, float]:
         """The current values of the ``linear`` parameters."""
