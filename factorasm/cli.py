@@ -182,12 +182,14 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from factorasm.experiments.bench import bench_decode, bench_score, bench_symmetry
+    from factorasm.experiments.bench import bench_crossval, bench_decode, bench_score, bench_symmetry
 
     if args.name == "symmetry":
         result = bench_symmetry(args.model, args.max_states, args.seed)
     elif args.name == "score":
         result = bench_score(args.seed)
+    elif args.name == "crossval":
+        result = bench_crossval(args.model, args.seed)
     elif args.name == "identify":
         from factorasm.experiments.identify import identification_report
 
@@ -274,10 +276,11 @@ def build_parser() -> argparse.ArgumentParser:
     report.set_defaults(run=_report)
 
     bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
-    bench.add_argument("name", choices=["symmetry", "decode", "score", "identify"],
+    bench.add_argument("name", choices=["symmetry", "decode", "score", "identify", "crossval"],
                        help="symmetry: canonical keys and look-ups; decode: semi-Markov inference; "
                             "score: the pose-graph factor's naive GTSAM, cached GTSAM and fast paths; "
-                            "identify: how often each factor ranks the true state first (--frames, default 200)")
+                            "identify: how often each factor ranks the true state first (--frames, default 200); "
+                            "crossval: the full 18-fold run on 1 and 2 local workers and a 2-worker Dask LocalCluster")
     bench.add_argument("--frames", type=int, default=None, help="decode: T (default 10000); identify: frames (default 200)")
     bench.add_argument("--states", type=int, default=300, help="decode: S (default %(default)s)")
     bench.add_argument("--max-duration", type=int, default=300, help="decode: D (default %(default)s)")

@@ -132,3 +132,13 @@ def test_the_command_runs_reports_and_refuses_bad_input(twin, tmp_path, capsys):
     assert "dataset.json" in capsys.readouterr().err
     assert main(["report", str(tmp_path)]) == 2
     assert "holds no summary.csv" in capsys.readouterr().err
+
+
+def test_the_crossval_benchmark_times_each_executor_side_by_side():
+    from factorasm.experiments.bench import bench_crossval
+
+    result = bench_crossval(MODEL, seed=2, factor="pairwise_translation", executors=(("local", 1), ("local", 2)),
+                            knobs={"participants": "1"})
+    assert result["local_1_workers_s"] > 0 and result["local_2_workers_s"] > 0
+    assert result["identical_across_executors"] is True
+    assert set(result["local_1_workers_summary"]) == {"assembly", "action"}

@@ -12,8 +12,7 @@ is private. The twin behaves like it and is built from stated assumptions:
   otherwise a step chosen at random. With probability ``error_rate`` per step the builder
   first makes a wrong connection (a feasible joint that is not in the finished chair) and
   undoes it. The paper counts 10 distinct states over its 18 videos: the defaults (manual
-  order, swaps at 1% of steps, no mistakes) give 13 on seed 0 (10 and 9 on seeds 1 and 2);
-  uniform random orders gave 98.
+  order, swaps at 2% of steps, no mistakes) give 14 on seed 0; uniform random orders gave 98.
 - **Durations**: an action lasts a log-normal time with median 11 s (the median action of the
   real Assembly101 logs in ../shared/data: 334 frames at 30 fps) and a spread of a factor
   ``exp(0.4)``. The gap before it is log-normal with median 2 s. The "youtuber" condition
@@ -71,11 +70,11 @@ class TwinConfig:
     gap_median_s: float = 2.0
     youtuber_slowdown: float = 1.6
     manual_order: float = 1.0
-    swap_rate: float = 0.01
+    swap_rate: float = 0.02
     error_rate: float = 0.0
     marker_noise_rot_deg: float = 1.0
-    marker_noise_trans_m: float = 0.005
-    dropout: float = 0.2
+    marker_noise_trans_m: float = 0.01
+    dropout: float = 0.3
     outlier_rate: float = 0.01
     motion_m_per_s: float = 0.01
     motion_deg_per_s: float = 3.0

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from factorasm.assembly import AssemblyState, StateVocabulary, load_model, reachable_states, relabel, symmetry
@@ -293,3 +294,41 @@ def random_problem(num_parts: int, num_states: int, num_frames: int, seed: int):
     states = list(vocab)[:num_states]
     shown = [states[i] for i in rng.integers(len(states), size=num_frames)]
     return states, simulate_pose_observations(shown, seed=seed + 1, missing=0.1), shown
+
+
+def bench_crossval(model_path: str | Path, seed: int = 0, factor: str | None = None,
+                   executors: Sequence[tuple[str, int]] = (("local", 1), ("local", 2), ("dask", 2)),
+                   knobs: dict[str, str] | None = None) -> dict[str, object]:
+    """Wall time of the full leave-one-video-out run on the default twin (``seed``; ``knobs``
+    change it, as ``--knob`` does), once per
+    executor in ``executors`` (kind, workers), side by side in one process, into fresh folders:
+    preparation, folds and outputs (plots included), with the twin generated once beforehand
+    (timed apart). Also whether every executor gave the same predictions and metrics."""
+    import tempfile
+
+    from factorasm.experiments.crossval import CrossvalPlan, default_data, load_fold_results, run_crossval
+    from factorasm.experiments.executors import make_executor
+
+    model_path = Path(model_path).resolve()
+    factor = factor or next(iter(load_model(model_path).factor_specs))
+    result: dict[str, object] = {"benchmark": "crossval", "seed": seed, "factor": factor}
+    with tempfile.TemporaryDirectory() as scratch:
+        start = time.perf_counter()
+        data = default_data(seed, knobs or {}, Path(scratch) / "cache")
+        result["twin_generation_s"] = round(time.perf_counter() - start, 2)
+        plan = CrossvalPlan(model_path, data, factor)
+        outcomes = {}
+        for kind, workers in executors:
+            name = f"{kind}_{workers}_workers"
+            start = time.perf_counter()
+            with make_executor(kind, workers) as executor:
+                table = run_crossval(plan, Path(scratch) / name, executor)
+            result[f"{name}_s"] = round(time.perf_counter() - start, 2)
+            outcomes[name] = sorted((r["video"], r["predicted"], r["metrics"]) for r in load_fold_results(Path(scratch) / name))
+            result[f"{name}_summary"] = table
+    names = list(outcomes)
+    result["identical_across_executors"] = all(outcomes[n] == outcomes[names[0]] for n in names)
+    if "local_1_workers_s" in result and "local_2_workers_s" in result:
+        result["speedup_2_local_workers"] = round(result["local_1_workers_s"] / result["local_2_workers_s"], 2)
+    result["target_s"] = 120
+    return result
