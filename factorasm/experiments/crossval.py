@@ -191,16 +191,10 @@ def _prepare_task(root: str, name: str, factor: Factor, candidates: StateVocabul
 def _run_folds(corpus: Corpus, groups: list[list[str]], pending: list[int], factor: Factor,
                settings: FoldSettings, executor: Executor, out: Path, progress: Progress) -> list[tuple[int, BaseException]]:
     """Run the pending folds, writing each as it finishes; the failures."""
-    by_name = {v.name: v for v in corpus.videos}
-    allowed = corpus.allowed if settings.vocabulary == "open" else None
-    tasks = []
-    for k in pending:
-        tests = [by_name[name] for name in groups[k]]
-        training = [v for v in corpus.videos if v.name not in groups[k]]
-        tasks.append((tests, training, factor, corpus.candidates, settings, allowed))
+    tasks = [(corpus, groups[k], factor, settings) for k in pending]  # one corpus object: Dask ships it once
     failures = []
     done = 0
-    for index, result in executor.run(run_fold, tasks):
+    for index, result in executor.run(_fold_task, tasks):
         fold = pending[index]
         if isinstance(result, BaseException):
             failures.append((fold, result))
@@ -211,6 +205,14 @@ def _run_folds(corpus: Corpus, groups: list[list[str]], pending: list[int], fact
         accuracy = np.mean([r.metrics["assembly"]["accuracy"] for r in result])
         progress(f"fold {done}/{len(pending)} done: {', '.join(groups[fold])} (assembly accuracy {accuracy:.1f})")
     return failures
+
+
+def _fold_task(corpus: Corpus, test_names: Sequence[str], factor: Factor, settings: FoldSettings) -> list[FoldResult]:
+    """One fold: its test videos by name, trained on every other video of the corpus."""
+    tests = [v for v in corpus.videos if v.name in test_names]
+    training = [v for v in corpus.videos if v.name not in test_names]
+    allowed = corpus.allowed if settings.vocabulary == "open" else None
+    return run_fold(tests, training, factor, corpus.candidates, settings, allowed)
 
 
 def _result_record(fold: int, result: FoldResult) -> dict[str, object]:

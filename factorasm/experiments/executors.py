@@ -93,11 +93,26 @@ class DaskExecutor(Executor):
     def run(self, function: Callable[..., Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
         from distributed import as_completed as dask_completed
 
-        futures = [self._client.submit(function, *arguments, pure=False) for arguments in tasks]
+        shared = _shared_arguments(tasks)
+        scattered = {key: self._client.scatter(value, broadcast=True) for key, value in shared.items()}
+        futures = [self._client.submit(function, *[scattered.get(id(a), a) for a in arguments], pure=False)
+                   for arguments in tasks]
         index = {future.key: k for k, future in enumerate(futures)}
         for future in dask_completed(futures):
             error = future.exception()
             yield index[future.key], error if error is not None else future.result()
+
+
+def _shared_arguments(tasks: Sequence[tuple]) -> dict[int, Any]:
+    """Argument objects that several tasks pass (the same object, by identity), by ``id``:
+    a Dask client sends each of them to the workers once instead of once per task."""
+    seen: dict[int, tuple[Any, int]] = {}
+    for arguments in tasks:
+        for value in arguments:
+            if not isinstance(value, (str, int, float, bool, type(None))):
+                count = seen.get(id(value), (value, 0))[1]
+                seen[id(value)] = (value, count + 1)
+    return {key: value for key, (value, count) in seen.items() if count > 1}
 
 
 def make_executor(kind: str, workers: int, address: str | None = None) -> Executor:
