@@ -9,8 +9,13 @@ pickle, so workers are processes and tasks carry numpy arrays and plain objects.
 from __future__ import annotations
 
 import multiprocessing
+import pickle
+import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 from typing import Any, Self
 
 from factorasm.errors import FactorasmError
@@ -54,11 +59,38 @@ class LocalExecutor(Executor):
         self._pool.shutdown(wait=True, cancel_futures=True)
 
     def run(self, function: Callable[..., Any], tasks: Sequence[tuple]) -> Iterator[tuple[int, Any]]:
+        """As :meth:`Executor.run`; an argument object that several tasks share is pickled once
+        to a temporary file that each worker loads once, not once per task."""
         assert self._pool is not None, "use the executor in a with block"
-        futures = {self._pool.submit(function, *arguments): index for index, arguments in enumerate(tasks)}
-        for future in as_completed(futures):
-            error = future.exception()
-            yield futures[future], error if error is not None else future.result()
+        with tempfile.TemporaryDirectory(prefix="factorasm-shared-") as folder:
+            handles = {}
+            for key, value in _shared_arguments(tasks).items():
+                handles[key] = SharedFile(str(Path(folder) / f"{key}.pickle"))
+                with open(handles[key].path, "wb") as stream:
+                    pickle.dump(value, stream, protocol=pickle.HIGHEST_PROTOCOL)
+            futures = {self._pool.submit(_call_with_shared, function, [handles.get(id(a), a) for a in arguments]): index
+                       for index, arguments in enumerate(tasks)}
+            for future in as_completed(futures):
+                error = future.exception()
+                yield futures[future], error if error is not None else future.result()
+
+
+@dataclass(frozen=True)
+class SharedFile:
+    """A task argument pickled once to ``path`` (see :meth:`LocalExecutor.run`)."""
+
+    path: str
+
+
+@lru_cache(maxsize=2)
+def _load_shared(path: str) -> Any:
+    with open(path, "rb") as stream:
+        return pickle.load(stream)
+
+
+def _call_with_shared(function: Callable[..., Any], arguments: list[Any]) -> Any:
+    """Run ``function`` in a worker with its :class:`SharedFile` arguments loaded (once per worker)."""
+    return function(*[_load_shared(a.path) if isinstance(a, SharedFile) else a for a in arguments])
 
 
 class DaskExecutor(Executor):
@@ -105,7 +137,7 @@ class DaskExecutor(Executor):
 
 def _shared_arguments(tasks: Sequence[tuple]) -> dict[int, Any]:
     """Argument objects that several tasks pass (the same object, by identity), by ``id``:
-    a Dask client sends each of them to the workers once instead of once per task."""
+    executors send each of them to the workers once instead of once per task."""
     seen: dict[int, tuple[Any, int]] = {}
     for arguments in tasks:
         for value in arguments:
