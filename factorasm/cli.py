@@ -174,6 +174,35 @@ def _crossval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _decode(args: argparse.Namespace) -> int:
+    from factorasm.experiments.crossval import CrossvalPlan, decode_video
+    from factorasm.experiments.protocol import FoldSettings
+    from factorasm.segmental.segments import labels_to_segments
+
+    model = load_model(args.model)
+    factor = args.factor or next(iter(model.factor_specs), None)
+    if factor is None:
+        raise FactorasmError(f"model file {args.model} declares no [factors.NAME] table to score with")
+    plan = CrossvalPlan(args.model.resolve(), args.data.resolve(), factor,
+                        settings=FoldSettings(vocabulary=args.vocabulary, sequence_model=not args.framewise))
+    result, video, candidates = decode_video(plan, args.video)
+    print(f"{args.video}: {factor}, trained on the other videos ({result.vocabulary_size} states)")
+    previous = None
+    for state, first, last in labels_to_segments(result.predicted):
+        step = "" if previous is None else f"  <- {candidates[state] - candidates[previous]!r}"
+        print(f"  [{video.times[first]:7.1f}, {video.times[last]:7.1f}] s {state:>3}: "
+              f"{len(candidates[state].joints)} joints{step}")
+        previous = state
+    for row, metrics in result.metrics.items():
+        print(f"{row}: accuracy {metrics['accuracy']:.1f}, edit {metrics['edit']:.1f}, overlap {metrics['overlap']:.1f}")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        rows = ["time,true_state,predicted_state"] + [f"{t!r},{a},{b}" for t, a, b in zip(video.times, result.truth, result.predicted)]
+        args.out.write_text("\n".join(rows) + "\n")
+        print(f"wrote {args.out}")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from factorasm.experiments.report import report
 
@@ -270,6 +299,16 @@ def build_parser() -> argparse.ArgumentParser:
     crossval.add_argument("--cache", type=Path, default=None,
                           help="where the twin is cached (default $FACTORASM_CACHE or ~/.cache/factorasm)")
     crossval.set_defaults(run=_crossval)
+
+    decode = commands.add_parser("decode", help="fit on a dataset's other videos and decode one video")
+    decode.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
+    decode.add_argument("--data", type=Path, required=True, help="dataset folder")
+    decode.add_argument("--video", required=True, help="the video to decode, e.g. p01_efficient")
+    decode.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
+    decode.add_argument("--vocabulary", choices=["closed", "open"], default="closed", help="as for crossval")
+    decode.add_argument("--framewise", action="store_true", help="framewise argmax instead of the sequence model")
+    decode.add_argument("--out", type=Path, default=None, help="CSV of per-frame true and predicted states")
+    decode.set_defaults(run=_decode)
 
     report = commands.add_parser("report", help="print a crossval run's tables as text and Markdown")
     report.add_argument("out", type=Path, help="a crossval --out folder")

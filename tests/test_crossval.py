@@ -142,3 +142,15 @@ def test_the_crossval_benchmark_times_each_executor_side_by_side():
     assert result["local_1_workers_s"] > 0 and result["local_2_workers_s"] > 0
     assert result["identical_across_executors"] is True
     assert set(result["local_1_workers_summary"]) == {"assembly", "action"}
+
+
+def test_decode_trains_on_the_other_videos_and_prints_the_segments(twin, tmp_path, capsys):
+    out = tmp_path / "p01.csv"
+    assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p01_efficient", "--out", str(out),
+                 "--factor", "pairwise_translation"]) == 0
+    printed = capsys.readouterr().out
+    assert "trained on the other videos" in printed and "assembly: accuracy" in printed and "<- " in printed
+    lines = out.read_text().splitlines()
+    assert lines[0] == "time,true_state,predicted_state" and len(lines) > 50
+    assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p07_x"]) == 2
+    assert "no video 'p07_x'" in capsys.readouterr().err

@@ -350,3 +350,19 @@ def run_ablation(plan: CrossvalPlan, out: str | Path, executor: Executor, factor
                     f"{100 * oov:.1f}%"])))
     _atomic_write(out / "ablation.csv", _csv_text([list(ABLATION_COLUMNS)] + [list(r.values()) for r in rows]))
     return rows
+
+
+def decode_video(plan: CrossvalPlan, video: str, executor: Executor | None = None,
+                 progress: Progress = lambda message: None) -> tuple[FoldResult, VideoData, StateVocabulary]:
+    """Fit on every other video of ``plan.data`` and decode ``video`` (one fold of
+    :func:`run_crossval`, nothing written): the fold's result, the video and the candidates."""
+    dataset = _load(str(plan.data))
+    names = [v.name for v in dataset.videos]
+    if video not in names:
+        raise CrossvalError(f"no video {video!r} in {plan.data}; videos: {', '.join(names)}")
+    if len(names) < 2:
+        raise CrossvalError(f"{plan.data} has one video; decoding needs others to train on")
+    corpus = prepare_corpus(plan, executor or Executor(), progress)
+    factor = _factor(plan.model, dataset, plan.factor_name)
+    (result,) = _fold_task(corpus, [video], factor, plan.settings)
+    return result, next(v for v in corpus.videos if v.name == video), corpus.candidates
