@@ -15,6 +15,17 @@ from factorasm.factors import Factor, PairwiseTranslationFactor, PoseGraphFactor
 from factorasm.factors.terms import LinearTerms
 
 
+@dataclass
+class FewerComponents(Factor):
+    """A factor with no linear parameters: minus each state's number of components."""
+
+    name: ClassVar[str] = "fewer_components_for_test"
+
+    def score(self, observations, states):
+        counts = np.array([len(s.components) for s in states], dtype=float)
+        return -np.broadcast_to(counts, (observations.num_frames, len(states))).copy()
+
+
 @pytest.fixture(scope="module")
 def problem(chair):
     states = list(reachable_states(chair, max_actions=2))[:40]
@@ -47,17 +58,9 @@ def test_missing_values_are_named_and_other_factors_score_as_they_are(problem):
     with pytest.raises(FactorConfigError, match="no value for linear parameter 'alpha'"):
         terms.scores({"lam": 1.0})
 
-    @dataclass
-    class JointCount(Factor):
-        name: ClassVar[str] = "joint_count_for_test"
-        per_joint: float = 1.0
-
-        def score(self, observations, states):
-            return np.tile([self.per_joint * len(s.joints) for s in states], (observations.num_frames, 1))
-
-    fixed = JointCount(2.0).linear_terms(obs, states)
+    fixed = FewerComponents().linear_terms(obs, states)
     assert fixed.terms == {} and fixed.offset.shape == (obs.num_frames, len(states), 1)
-    np.testing.assert_array_equal(fixed.scores({}), JointCount(2.0).score(obs, states))
+    np.testing.assert_array_equal(fixed.scores({}), FewerComponents().score(obs, states))
 
 
 def test_padding_variants_never_win():
