@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from factorasm.assembly import StateVocabulary, load_model
+from factorasm.assembly import AssemblyState, StateVocabulary, load_model
 from factorasm.data.dataset import Dataset, load_dataset
 from factorasm.errors import FactorasmError
 from factorasm.experiments.actions import ActionVocabulary
@@ -261,12 +261,18 @@ def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: Acti
     if plots:
         from factorasm.experiments.plots import plot_confusion, plot_segments
 
+        names = [_short_name(state) for state in actions.states]
         for r in records:
             plot_segments(np.array(r["truth"]), np.array(r["predicted"]), out / "plots" / f"{r['video']}.png",
-                          frame_rate_hz=frame_rate_hz, title=f"{r['video']}: assembly accuracy {r['metrics']['assembly']['accuracy']:.1f}, "
+                          frame_rate_hz=frame_rate_hz, names=names, title=f"{r['video']}: assembly accuracy {r['metrics']['assembly']['accuracy']:.1f}, "
                                 f"edit {r['metrics']['assembly']['edit']:.1f}")
         plot_confusion([np.array(r["truth"]) for r in records], [np.array(r["predicted"]) for r in records],
                        out / "plots" / "confusion.png")
+
+
+def _short_name(state: AssemblyState) -> str:
+    """A segment label: joint and component counts (``6j 2c``); ``candidates.json`` has the joints."""
+    return f"{len(state.joints)}j {len(state.components)}c"
 
 
 def _csv_text(rows: Sequence[Sequence[object]]) -> str:

@@ -49,10 +49,11 @@ def plot_video(dataset: Dataset, video: Video, out: str | Path) -> Path:
 
 
 def plot_segments(truth: NDArray[np.intp], predicted: NDArray[np.intp], out: str | Path, title: str = "",
-                  frame_rate_hz: float | None = None) -> Path:
+                  frame_rate_hz: float | None = None, names: Sequence[str] | None = None) -> Path:
     """Write a PNG of one video's true and predicted assembly segments on a time axis (two
-    bars of coloured segments, each labelled with its state index, as the paper's chair
-    figure). Labels are candidate-state indices (``candidates.json`` of the run)."""
+    bars of coloured segments, as the paper's chair figure), each labelled ``s<index>`` with
+    ``names[index]`` below it where given. Labels are candidate-state indices
+    (``candidates.json`` of the run)."""
     pyplot = _pyplot()
     scale = 1.0 / frame_rate_hz if frame_rate_hz else 1.0
     states = np.unique(np.concatenate([truth, predicted]))
@@ -64,7 +65,8 @@ def plot_segments(truth: NDArray[np.intp], predicted: NDArray[np.intp], out: str
             start, width = first * scale, (last - first + 1) * scale
             axis.broken_barh([(start, width)], (row - 0.4, 0.8), facecolors=colour[int(state)], edgecolor="white")
             if width >= 0.02 * len(labels) * scale:
-                axis.text(start + width / 2, row, f"s{int(state)}", ha="center", va="center", fontsize=7)
+                label = f"s{int(state)}" + (f"\n{names[int(state)]}" if names is not None else "")
+                axis.text(start + width / 2, row, label, ha="center", va="center", fontsize=7)
     axis.set_yticks([0, 1], ["predicted", "true"])
     axis.set_xlabel("time (s)" if frame_rate_hz else "frame")
     axis.set_xlim(0, len(truth) * scale)
