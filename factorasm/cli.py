@@ -137,7 +137,8 @@ def _knob(text: str) -> tuple[str, str]:
 
 
 def _crossval(args: argparse.Namespace) -> int:
-    from factorasm.experiments.crossval import CrossvalPlan, default_data, run_ablation, run_crossval
+    from factorasm.data.synthetic import TwinConfig, cached_twin
+    from factorasm.experiments.crossval import CrossvalPlan, run_ablation, run_crossval
     from factorasm.experiments.executors import make_executor
     from factorasm.experiments.protocol import FoldSettings
     from factorasm.experiments.report import report
@@ -152,9 +153,10 @@ def _crossval(args: argparse.Namespace) -> int:
     factor = args.factor or factors[0]
     if args.data is None:
         try:
-            data = default_data(args.seed, dict(_knob(text) for text in args.knob), args.cache, progress)
+            config = TwinConfig.with_knobs(dict(_knob(text) for text in args.knob))
         except ValueError as error:
             raise FactorasmError(str(error)) from None
+        data = cached_twin(args.seed, config, args.cache, progress)
     elif args.knob:
         raise FactorasmError("--knob sets the synthetic twin's difficulty; it cannot apply to --data")
     else:

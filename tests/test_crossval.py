@@ -12,14 +12,9 @@ import pytest
 from factorasm.cli import main
 from factorasm.data.synthetic import TwinConfig, simulate_ikea_chair
 from factorasm.experiments import crossval as crossval_module
-from factorasm.experiments.crossval import (
-    CrossvalError,
-    CrossvalPlan,
-    fold_groups,
-    load_fold_results,
-    run_crossval,
-)
+from factorasm.experiments.crossval import CrossvalError, CrossvalPlan, fold_groups, run_crossval
 from factorasm.experiments.executors import make_executor
+from factorasm.experiments.outputs import load_fold_results
 from factorasm.experiments.protocol import FoldSettings
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -103,3 +103,16 @@ def test_plot_writes_a_png_of_one_video(tmp_path, capsys):
     assert main(["plot", str(tmp_path / "twin"), "--video", "p09_nope", "--out", str(out)]) == 2
     error = capsys.readouterr().err
     assert "no video 'p09_nope'" in error and "videos: p01_efficient, p01_youtuber" in error
+
+
+def test_the_cached_twin_is_generated_once_per_configuration(tmp_path):
+    from factorasm.data.synthetic import cached_twin
+
+    messages = []
+    first = cached_twin(1, TwinConfig(participants=1), tmp_path, messages.append)
+    stamp = (first / "dataset.json").stat().st_mtime_ns
+    assert cached_twin(1, TwinConfig(participants=1), tmp_path, messages.append) == first
+    assert (first / "dataset.json").stat().st_mtime_ns == stamp and len(messages) == 1
+    other = cached_twin(1, TwinConfig(participants=1, dropout=0.5), tmp_path, messages.append)
+    assert other != first and len(messages) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([first.name, other.name])  # no staging left

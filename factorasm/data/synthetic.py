@@ -31,7 +31,12 @@ Everything is drawn from one seeded generator, so a seed gives the same dataset 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -303,3 +308,28 @@ def _look_down() -> Array:
 def config_dict(config: TwinConfig) -> dict[str, float]:
     """The knobs as a plain dict (for manifests and reports)."""
     return asdict(config)
+
+
+def cached_twin(seed: int = 0, config: TwinConfig = TwinConfig(), cache: str | Path | None = None,
+                progress: Callable[[str], None] = lambda message: None) -> Path:
+    """The twin for ``seed`` and ``config``, generated once into the cache folder (``cache``,
+    else ``$FACTORASM_CACHE``, else ``~/.cache/factorasm``) and reused. The folder name carries
+    a digest of the knobs, the library version and this checkout's model file, so another
+    configuration, release or clone never reads a stale twin. Written to a temporary folder
+    and renamed into place: an interrupted generation leaves nothing half-written."""
+    from factorasm import __version__
+
+    key = json.dumps({"knobs": config_dict(config), "version": __version__, "model": str(CHAIR_MODEL)}, sort_keys=True)
+    digest = hashlib.sha256(key.encode()).hexdigest()[:12]
+    root = Path(cache or os.environ.get("FACTORASM_CACHE") or Path.home() / ".cache" / "factorasm")
+    target = root / f"ikea_chair_twin-seed{seed}-{digest}"
+    if not (target / "dataset.json").exists():
+        progress(f"generating the synthetic twin into {target}")
+        root.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=root, prefix=".twin-"))
+        simulate_ikea_chair(staging, seed, config)
+        try:
+            os.replace(staging, target)
+        except OSError:  # another run finished it first
+            shutil.rmtree(staging, ignore_errors=True)
+    return target

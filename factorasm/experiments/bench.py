@@ -306,15 +306,17 @@ def bench_crossval(model_path: str | Path, seed: int = 0, factor: str | None = N
     (timed apart). Also whether every executor gave the same predictions and metrics."""
     import tempfile
 
-    from factorasm.experiments.crossval import CrossvalPlan, default_data, load_fold_results, run_crossval
+    from factorasm.data.synthetic import TwinConfig, cached_twin
+    from factorasm.experiments.crossval import CrossvalPlan, run_crossval
     from factorasm.experiments.executors import make_executor
+    from factorasm.experiments.outputs import load_fold_results
 
     model_path = Path(model_path).resolve()
     factor = factor or next(iter(load_model(model_path).factor_specs))
     result: dict[str, object] = {"benchmark": "crossval", "seed": seed, "factor": factor}
     with tempfile.TemporaryDirectory() as scratch:
         start = time.perf_counter()
-        data = default_data(seed, knobs or {}, Path(scratch) / "cache")
+        data = cached_twin(seed, TwinConfig.with_knobs(knobs or {}), Path(scratch) / "cache")
         result["twin_generation_s"] = round(time.perf_counter() - start, 2)
         plan = CrossvalPlan(model_path, data, factor)
         outcomes = {}

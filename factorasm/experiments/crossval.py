@@ -17,13 +17,10 @@ executor and writes, under ``out``:
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import json
-import os
 import platform
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -31,18 +28,23 @@ from pathlib import Path
 
 import numpy as np
 
-from factorasm.assembly import AssemblyState, StateVocabulary, load_model
+from factorasm.assembly import StateVocabulary, load_model
 from factorasm.data.dataset import Dataset, load_dataset
 from factorasm.errors import FactorasmError
 from factorasm.experiments.actions import ActionVocabulary
 from factorasm.experiments.corpus import Corpus, candidate_states, prepare_video, single_step_moves
 from factorasm.experiments.executors import Executor
-from factorasm.experiments.metrics import format_mean_std
+from factorasm.experiments.outputs import (
+    atomic_write,
+    csv_text,
+    load_fold_results,
+    result_record,
+    summary_table,
+    write_outputs,
+)
 from factorasm.experiments.protocol import FoldResult, FoldSettings, VideoData, run_fold
 from factorasm.factors.base import Factor, factors_from_model
 
-SUMMARY_COLUMNS = {"Accuracy": "accuracy", "Edit Score": "edit", "Overlap Score": "overlap"}
-METRICS = ("accuracy", "edit", "overlap", "f1@10", "f1@25", "f1@50")
 Progress = Callable[[str], None]
 
 
@@ -114,9 +116,14 @@ def fold_groups(videos: Sequence[str], folds: str) -> list[list[str]]:
     return [list(videos[f::k]) for f in range(k)]
 
 
-@lru_cache(maxsize=4)
 def _load(root: str) -> Dataset:
-    """The dataset, loaded once per process (workers prepare videos from the folder)."""
+    """The dataset, loaded once per process while its manifest is unchanged (workers prepare
+    videos from the folder)."""
+    return _load_version(root, (Path(root) / "dataset.json").stat().st_mtime_ns if (Path(root) / "dataset.json").exists() else 0)
+
+
+@lru_cache(maxsize=4)
+def _load_version(root: str, manifest_mtime_ns: int) -> Dataset:
     return load_dataset(root)
 
 
@@ -166,7 +173,7 @@ def _claim(out: Path, config: dict[str, object], resume: bool) -> None:
             raise CrossvalError(f"{out} holds a run with another configuration (differs in: {', '.join(changed)}); "
                                 f"choose another --out")
     (out / "folds").mkdir(parents=True, exist_ok=True)
-    _atomic_write(path, json.dumps(config, indent=1, default=str))
+    atomic_write(path, json.dumps(config, indent=1, default=str))
 
 
 def _prepare(dataset: Dataset, plan: CrossvalPlan, factor: Factor, candidates: StateVocabulary,
@@ -200,7 +207,7 @@ def _run_folds(corpus: Corpus, groups: list[list[str]], pending: list[int], fact
             failures.append((fold, result))
             progress(f"fold {fold} ({', '.join(groups[fold])}) FAILED: {result!r}")
             continue
-        _atomic_write(out / "folds" / f"fold_{fold:02d}.json", json.dumps([_result_record(fold, r) for r in result]))
+        atomic_write(out / "folds" / f"fold_{fold:02d}.json", json.dumps([result_record(fold, r) for r in result]))
         done += 1
         accuracy = np.mean([r.metrics["assembly"]["accuracy"] for r in result])
         progress(f"fold {done}/{len(pending)} done: {', '.join(groups[fold])} (assembly accuracy {accuracy:.1f})")
@@ -213,117 +220,6 @@ def _fold_task(corpus: Corpus, test_names: Sequence[str], factor: Factor, settin
     training = [v for v in corpus.videos if v.name not in test_names]
     allowed = corpus.allowed if settings.vocabulary == "open" else None
     return run_fold(tests, training, factor, corpus.candidates, settings, allowed)
-
-
-def _result_record(fold: int, result: FoldResult) -> dict[str, object]:
-    record = dataclasses.asdict(result)
-    record["fold"] = fold
-    record["predicted"] = result.predicted.tolist()
-    record["truth"] = result.truth.tolist()
-    return record
-
-
-def load_fold_results(out: str | Path) -> list[dict[str, object]]:
-    """Every finished test video's record (fold, predictions, metrics, ...), in fold order."""
-    records = []
-    for path in sorted((Path(out) / "folds").glob("fold_*.json")):
-        records.extend(json.loads(path.read_text()))
-    return records
-
-
-def summary_table(records: Sequence[dict[str, object]]) -> dict[str, dict[str, str]]:
-    """``{"assembly" | "action": {column: "mean+/-std"}}`` over the test videos."""
-    return {row: {column: format_mean_std([r["metrics"][row][key] for r in records])
-                  for column, key in SUMMARY_COLUMNS.items()} for row in ("assembly", "action")}
-
-
-def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: ActionVocabulary, plots: bool,
-                  frame_rate_hz: float | None = None) -> None:
-    """``summary.csv``, ``per_video.csv``, ``predictions/`` and (``plots``) ``plots/``."""
-    table = summary_table(records)
-    rows = [["name", *SUMMARY_COLUMNS]] + [[row, *table[row].values()] for row in ("assembly", "action")]
-    _atomic_write(out / "summary.csv", _csv_text(rows))
-    header = ["video", "fold", "out_of_vocabulary", "vocabulary_size", "w_obs", "parameters", "seconds"]
-    header += [f"{row}_{metric}" for row in ("assembly", "action") for metric in METRICS]
-    lines = [header]
-    for r in records:
-        lines.append([r["video"], r["fold"], f"{r['out_of_vocabulary']:.4f}", r["vocabulary_size"], r["w_obs"],
-                      json.dumps(r["parameters"]), f"{r['seconds']:.2f}"]
-                     + [f"{r['metrics'][row][metric]:.2f}" for row in ("assembly", "action") for metric in METRICS])
-    _atomic_write(out / "per_video.csv", _csv_text(lines))
-    (out / "predictions").mkdir(exist_ok=True)
-    for r in records:
-        predicted, truth = np.array(r["predicted"]), np.array(r["truth"])
-        columns = zip(truth, predicted, actions.frame_labels(truth), actions.frame_labels(predicted))
-        rows = [["frame", "true_state", "predicted_state", "true_action", "predicted_action"]]
-        rows += [[t, *map(int, values)] for t, values in enumerate(columns)]
-        _atomic_write(out / "predictions" / f"{r['video']}.csv", _csv_text(rows))
-    if plots:
-        from factorasm.experiments.plots import plot_confusion, plot_segments
-
-        names = [_short_name(state) for state in actions.states]
-        for r in records:
-            plot_segments(np.array(r["truth"]), np.array(r["predicted"]), out / "plots" / f"{r['video']}.png",
-                          frame_rate_hz=frame_rate_hz, names=names, title=f"{r['video']}: assembly accuracy {r['metrics']['assembly']['accuracy']:.1f}, "
-                                f"edit {r['metrics']['assembly']['edit']:.1f}")
-        plot_confusion([np.array(r["truth"]) for r in records], [np.array(r["predicted"]) for r in records],
-                       out / "plots" / "confusion.png")
-
-
-def _short_name(state: AssemblyState) -> str:
-    """A segment label: joint and component counts (``6j 2c``); ``candidates.json`` has the joints."""
-    return f"{len(state.joints)}j {len(state.components)}c"
-
-
-def _csv_text(rows: Sequence[Sequence[object]]) -> str:
-    buffer = _Lines()
-    csv.writer(buffer, lineterminator="\n").writerows(rows)
-    return "".join(buffer.lines)
-
-
-class _Lines:
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-
-    def write(self, text: str) -> None:
-        self.lines.append(text)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
-def default_data(seed: int, knobs: dict[str, str], cache: str | Path | None = None,
-                 progress: Progress = lambda message: None) -> Path:
-    """The synthetic twin for ``seed`` and ``knobs``, generated once into the cache folder
-    (``cache``, else ``$FACTORASM_CACHE``, else ``~/.cache/factorasm``) and reused."""
-    from factorasm.data.synthetic import TwinConfig, config_dict, simulate_ikea_chair
-
-    config = TwinConfig.with_knobs(knobs)
-    digest = hashlib.sha256(json.dumps(config_dict(config), sort_keys=True).encode()).hexdigest()[:12]
-    root = Path(cache or os.environ.get("FACTORASM_CACHE") or Path.home() / ".cache" / "factorasm")
-    target = root / f"ikea_chair_twin-seed{seed}-{digest}"
-    if not (target / "dataset.json").exists():
-        progress(f"generating the synthetic twin into {target}")
-        root.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=root, prefix=".twin-"))
-        simulate_ikea_chair(staging, seed, config)
-        try:
-            os.replace(staging, target)
-        except OSError:  # another run finished it first
-            import shutil
-
-            shutil.rmtree(staging, ignore_errors=True)
-    return target
 
 
 ABLATION_COLUMNS = ("factor", "decoding", "vocabulary", "assembly Accuracy", "assembly Edit Score",
@@ -354,7 +250,7 @@ def run_ablation(plan: CrossvalPlan, out: str | Path, executor: Executor, factor
                 rows.append(dict(zip(ABLATION_COLUMNS, [
                     factor_name, decoding, vocabulary, *table["assembly"].values(), *table["action"].values(),
                     f"{100 * oov:.1f}%"])))
-    _atomic_write(out / "ablation.csv", _csv_text([list(ABLATION_COLUMNS)] + [list(r.values()) for r in rows]))
+    atomic_write(out / "ablation.csv", csv_text([list(ABLATION_COLUMNS)] + [list(r.values()) for r in rows]))
     return rows
 
 

@@ -1,0 +1,109 @@
+"""What a cross-validation run writes, and reads back: fold records, tables, predictions, plots.
+
+Fold files hold one JSON record per test video (:func:`result_record`); everything else under a
+run's folder is derived from them (:func:`write_outputs`). Every file is written atomically: to
+a temporary file beside it, then renamed into place, so a crash never leaves half a file.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from factorasm.assembly import AssemblyState
+from factorasm.experiments.actions import ActionVocabulary
+from factorasm.experiments.metrics import format_mean_std
+from factorasm.experiments.protocol import FoldResult
+
+SUMMARY_COLUMNS = {"Accuracy": "accuracy", "Edit Score": "edit", "Overlap Score": "overlap"}
+"""The paper's table columns and the metric each reports."""
+METRICS = ("accuracy", "edit", "overlap", "f1@10", "f1@25", "f1@50")
+
+
+def result_record(fold: int, result: FoldResult) -> dict[str, object]:
+    """A test video's result as JSON-ready data, with its fold."""
+    record = dataclasses.asdict(result)
+    record["fold"] = fold
+    record["predicted"] = result.predicted.tolist()
+    record["truth"] = result.truth.tolist()
+    return record
+
+
+def load_fold_results(out: str | Path) -> list[dict[str, object]]:
+    """Every finished test video's record (fold, predictions, metrics, ...), in fold order."""
+    records = []
+    for path in sorted((Path(out) / "folds").glob("fold_*.json")):
+        records.extend(json.loads(path.read_text()))
+    return records
+
+
+def summary_table(records: Sequence[dict[str, object]]) -> dict[str, dict[str, str]]:
+    """``{"assembly" | "action": {column: "mean+/-std"}}`` over the test videos."""
+    return {row: {column: format_mean_std([r["metrics"][row][key] for r in records])
+                  for column, key in SUMMARY_COLUMNS.items()} for row in ("assembly", "action")}
+
+
+def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: ActionVocabulary, plots: bool,
+                  frame_rate_hz: float | None = None) -> None:
+    """``summary.csv``, ``per_video.csv``, ``predictions/`` and (``plots``) ``plots/``."""
+    table = summary_table(records)
+    rows = [["name", *SUMMARY_COLUMNS]] + [[row, *table[row].values()] for row in ("assembly", "action")]
+    atomic_write(out / "summary.csv", csv_text(rows))
+    header = ["video", "fold", "out_of_vocabulary", "vocabulary_size", "w_obs", "parameters", "seconds"]
+    header += [f"{row}_{metric}" for row in ("assembly", "action") for metric in METRICS]
+    lines = [header]
+    for r in records:
+        lines.append([r["video"], r["fold"], f"{r['out_of_vocabulary']:.4f}", r["vocabulary_size"], r["w_obs"],
+                      json.dumps(r["parameters"]), f"{r['seconds']:.2f}"]
+                     + [f"{r['metrics'][row][metric]:.2f}" for row in ("assembly", "action") for metric in METRICS])
+    atomic_write(out / "per_video.csv", csv_text(lines))
+    (out / "predictions").mkdir(exist_ok=True)
+    for r in records:
+        predicted, truth = np.array(r["predicted"]), np.array(r["truth"])
+        columns = zip(truth, predicted, actions.frame_labels(truth), actions.frame_labels(predicted))
+        rows = [["frame", "true_state", "predicted_state", "true_action", "predicted_action"]]
+        rows += [[t, *map(int, values)] for t, values in enumerate(columns)]
+        atomic_write(out / "predictions" / f"{r['video']}.csv", csv_text(rows))
+    if plots:
+        from factorasm.experiments.plots import plot_confusion, plot_segments
+
+        names = [short_name(state) for state in actions.states]
+        for r in records:
+            plot_segments(np.array(r["truth"]), np.array(r["predicted"]), out / "plots" / f"{r['video']}.png",
+                          frame_rate_hz=frame_rate_hz, names=names, title=f"{r['video']}: assembly accuracy {r['metrics']['assembly']['accuracy']:.1f}, "
+                                f"edit {r['metrics']['assembly']['edit']:.1f}")
+        plot_confusion([np.array(r["truth"]) for r in records], [np.array(r["predicted"]) for r in records],
+                       out / "plots" / "confusion.png")
+
+
+def short_name(state: AssemblyState) -> str:
+    """A segment label: joint and component counts (``6j 2c``); ``candidates.json`` has the joints."""
+    return f"{len(state.joints)}j {len(state.components)}c"
+
+
+def csv_text(rows: Sequence[Sequence[object]]) -> str:
+    """Rows as CSV text (``\\n`` line ends)."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerows(rows)
+    return buffer.getvalue()
+
+
+def atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
