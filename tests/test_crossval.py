@@ -149,3 +149,18 @@ def test_decode_trains_on_the_other_videos_and_prints_the_segments(twin, tmp_pat
     assert lines[0] == "time,true_state,predicted_state" and len(lines) > 50
     assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p07_x"]) == 2
     assert "no video 'p07_x'" in capsys.readouterr().err
+
+
+def test_the_open_vocabulary_can_predict_states_no_training_video_shows(tmp_path):
+    data = simulate_ikea_chair(tmp_path / "data", seed=5, config=TwinConfig(participants=1, swap_rate=0.5))
+    with make_executor("local", 1) as executor:
+        run_crossval(plan(data, vocabulary="open"), tmp_path / "open", executor)
+        run_crossval(plan(data, vocabulary="closed"), tmp_path / "closed", executor)
+    open_records, closed_records = load_fold_results(tmp_path / "open"), load_fold_results(tmp_path / "closed")
+    candidates = json.loads((tmp_path / "open" / "candidates.json").read_text())["states"]
+    assert len(candidates) > 1000 and all(r["vocabulary_size"] == len(candidates) for r in open_records)
+    assert all(r["out_of_vocabulary"] == 0.0 for r in open_records)
+    assert any(r["out_of_vocabulary"] > 0.0 for r in closed_records)  # swapped steps: states the other video lacks
+    for r in closed_records:  # the closed vocabulary never predicts a state its training lacks
+        training = next(o for o in closed_records if o["video"] != r["video"])["truth"]
+        assert set(r["predicted"]) <= set(training)

@@ -10,11 +10,15 @@ Everything a fold learns comes from its training videos only:
   reachable states), with transitions smoothed over single connect/disconnect steps.
 - **Factor parameters** (the paper's alpha and lambda, or the pose graph's prior volume): the
   parameters the factor's score is linear in (:mod:`factorasm.factors.terms`), by maximum
-  framewise conditional likelihood on the training frames,
+  framewise conditional likelihood on the training frames against the states the training
+  labels attest (with either vocabulary: the same fit, and over 1,779 open states it would
+  cost a hundred times more),
   ``max_theta sum_t [f_theta(y_t, s_t) - log sum_s exp f_theta(y_t, s)]``, with L-BFGS-B.
 - **Sequence model**: transitions, start/end priors and durations counted over the training
   segments (:func:`~factorasm.segmental.fit_crf`), then the observation weight ``w_obs`` by
-  the training conditional log-likelihood of the segmental model over a grid.
+  the training conditional log-likelihood of the segmental model over a grid. The open
+  vocabulary uses uniform durations: most of its states are never seen in training, so there
+  is nothing to count, and a (1,779 x D) duration table takes the recursion's slow path.
 
 **Outlier frames.** One badly fused part pose (a marker outlier no other estimate of the part
 outvotes) can put the true state thousands of nats below the best in a frame, and a segment
@@ -111,21 +115,21 @@ def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: 
     corpus states the videos' ``truth`` and terms index; ``allowed`` (C, C) the single-step
     moves between them (used by the open vocabulary)."""
     start = time.perf_counter()
-    columns = _attested(training) if settings.vocabulary == "closed" else np.arange(len(candidates))
+    attested = _attested(training)
+    columns = attested if settings.vocabulary == "closed" else np.arange(len(candidates))
     position = np.full(len(candidates), -1, dtype=np.intp)
     position[columns] = np.arange(len(columns))
     train_labels = [position[v.truth] for v in training]
     train_terms = [v.terms.select(states=columns) for v in training]
     values = factor.linear_values()
     if settings.fit_factor:
-        inliers = [_within(t.scores(values), y, settings.outlier_nats) for t, y in zip(train_terms, train_labels)]
-        values = fit_linear_values(factor, [t.select(frames=k) for t, k in zip(train_terms, inliers)],
-                                   [y[k] for y, k in zip(train_labels, inliers)])
+        values = _fit_on_attested(factor, training, attested, len(candidates), settings.outlier_nats)
     crf = None
     if settings.sequence_model:
         open_moves = allowed is not None and settings.vocabulary == "open"
         longest = max(_longest_segment(y) for y in train_labels)
-        crf = fit_crf(train_labels, len(columns), max_duration=2 * longest, durations=settings.durations,
+        durations = None if settings.vocabulary == "open" else settings.durations
+        crf = fit_crf(train_labels, len(columns), max_duration=2 * longest, durations=durations,
                       transition_smoothing=0.1 if open_moves else 0.0,
                       allowed=allowed[np.ix_(columns, columns)] if open_moves else None)
         train_scores = [floor_scores(t.scores(values), settings.outlier_nats) for t in train_terms]
@@ -144,6 +148,19 @@ def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: 
             parameters=dict(values), w_obs=crf.w_obs if crf is not None else 1.0,
             seconds=fitted + time.perf_counter() - began))
     return results
+
+
+def _fit_on_attested(factor: Factor, training: Sequence[VideoData], attested: NDArray[np.intp],
+                     num_candidates: int, outlier_nats: float) -> dict[str, float]:
+    """The factor's parameters fitted on the training frames against the training states
+    (module docstring): the inlier frames of each video, over the ``attested`` columns."""
+    position = np.full(num_candidates, -1, dtype=np.intp)
+    position[attested] = np.arange(len(attested))
+    terms = [v.terms.select(states=attested) for v in training]
+    labels = [position[v.truth] for v in training]
+    inliers = [_within(t.scores(factor.linear_values()), y, outlier_nats) for t, y in zip(terms, labels)]
+    return fit_linear_values(factor, [t.select(frames=k) for t, k in zip(terms, inliers)],
+                             [y[k] for y, k in zip(labels, inliers)])
 
 
 def fit_linear_values(factor: Factor, terms: Sequence[LinearTerms], labels: Sequence[NDArray[np.intp]]) -> dict[str, float]:
