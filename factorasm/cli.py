@@ -9,6 +9,7 @@ import time
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 
 from factorasm.assembly import AssemblyState, StateVocabulary, load_model, reachable_states, relabel
 from factorasm.assembly.labels import actions_from_labels, parse_paper_label, read_labels, state_sequence
@@ -16,27 +17,18 @@ from factorasm.errors import FactorasmError
 
 DEFAULT_MODEL = Path("models") / "ikea_chair.toml"
 
-CHAIR_BUILD = (
-    "connect(left_side, front_beam, hole_1-hole_1)",
-    "connect(left_side, back_beam, hole_2-hole_1)",
-    "connect(right_side, front_beam, hole_1-hole_2)",
-    "connect(right_side, back_beam, hole_2-hole_2)",
-    "connect(front_beam, seat, hole_3-hole_1)",
-    "connect(back_beam, seat, hole_3-hole_2)",
-    "connect(left_side, backrest, hole_3-hole_1)",
-    "connect(right_side, backrest, hole_3-hole_2)",
-)
-"""One build of the chair in the paper's label notation, one edge per action."""
 
 
 def _demo(args: argparse.Namespace) -> int:
+    from factorasm.data.synthetic import FINISHED_CHAIR
+
     model = load_model(args.model)
     print(f"model {model.name}: {model.description}")
     for part in model.part_names:
         part_type = model.type_of(part)
         print(f"  {part:<11} type {part_type.name:<10} contacts {', '.join(part_type.contact_names)}"
               f"  (symmetry group of order {len(part_type.group)})")
-    rows = [parse_paper_label(text, start=10.0 * i, end=10.0 * i + 8.0) for i, text in enumerate(CHAIR_BUILD)]
+    rows = [parse_paper_label(text, start=10.0 * i, end=10.0 * i + 8.0) for i, text in enumerate(FINISHED_CHAIR)]
     states = state_sequence(rows, model)
     print("\nA build, one labelled edge per action; each action recovered as a state difference:")
     for k, (row, labelled) in enumerate(zip(rows, actions_from_labels(rows, model)), start=1):
@@ -129,6 +121,41 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _audit(args: argparse.Namespace) -> int:
+    from factorasm.data.dataset import load_dataset
+    from factorasm.data.synthetic.audit import audit_dataset
+
+    result = audit_dataset(load_dataset(args.data), args.tol_m, args.tol_deg).as_dict()
+    print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from factorasm.data.synthetic import TwinConfig
+    from factorasm.experiments.calibration import DEFAULT_GRID, calibrate
+    from factorasm.experiments.executors import make_executor
+
+    grid = {} if args.grid else dict(DEFAULT_GRID)
+    for text in args.grid:
+        name, values = _knob(text)
+        try:
+            grid[name] = tuple(float(v) for v in values.split(",") if v.strip())
+        except ValueError:
+            raise FactorasmError(f"--grid takes NAME=V1,V2,..., got {text!r}") from None
+    try:
+        base = TwinConfig.with_knobs(dict(_knob(text) for text in args.knob))
+    except ValueError as error:
+        raise FactorasmError(str(error)) from None
+    unknown = sorted(set(grid) - set(vars(base)))
+    if unknown:
+        raise FactorasmError(f"unknown twin knob {unknown[0]!r} in --grid; knobs: {', '.join(vars(base))}")
+    with make_executor("local", args.workers) as executor:
+        chosen = calibrate(args.model.resolve(), args.out, executor, grid, args.seeds, args.factor, base, args.cache,
+                           lambda message: print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True))
+    print(json.dumps(chosen, indent=1))
+    return 0
+
+
 def _knob(text: str) -> tuple[str, str]:
     name, sep, value = text.partition("=")
     if not sep:
@@ -142,6 +169,7 @@ def _crossval(args: argparse.Namespace) -> int:
     from factorasm.experiments.executors import make_executor
     from factorasm.experiments.protocol import FoldSettings
     from factorasm.experiments.report import report
+    from factorasm.experiments.seeds import write_seed_table
 
     def progress(message: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
@@ -151,28 +179,40 @@ def _crossval(args: argparse.Namespace) -> int:
     if not factors:
         raise FactorasmError(f"model file {args.model} declares no [factors.NAME] table to score with")
     factor = args.factor or factors[0]
+    if args.seeds and args.data is not None:
+        raise FactorasmError("--seeds draws synthetic twins; it cannot apply to --data")
     if args.data is None:
         try:
             config = TwinConfig.with_knobs(dict(_knob(text) for text in args.knob))
         except ValueError as error:
             raise FactorasmError(str(error)) from None
-        data = cached_twin(args.seed, config, args.cache, progress)
     elif args.knob:
         raise FactorasmError("--knob sets the synthetic twin's difficulty; it cannot apply to --data")
-    else:
-        data = args.data
     settings = FoldSettings(vocabulary=args.vocabulary, sequence_model=not args.framewise,
                             outlier_nats=args.outlier_nats)
-    plan = CrossvalPlan(args.model.resolve(), Path(data).resolve(), factor, args.folds, settings, not args.no_plots)
+    seeds = args.seeds or (args.seed,)
+    cells: dict[str, dict[int, Path]] = {}
     start = time.perf_counter()
     with make_executor(args.executor, args.workers, args.scheduler) as executor:
-        if args.ablation:
-            run_ablation(plan, args.out, executor, factors, ("closed", "open") if args.open else ("closed",),
-                         args.resume, progress)
-        else:
-            run_crossval(plan, args.out, executor, args.resume, progress)
+        for seed in seeds:
+            data = cached_twin(seed, config, args.cache, progress) if args.data is None else args.data
+            out = args.out / f"seed_{seed}" if args.seeds else args.out
+            plan = CrossvalPlan(args.model.resolve(), Path(data).resolve(), factor, args.folds, settings, not args.no_plots)
+            if args.ablation:
+                run_ablation(plan, out, executor, factors, ("closed", "open") if args.open else ("closed",),
+                             args.resume, progress)
+                for cell in sorted((out / "ablation").iterdir()):
+                    cells.setdefault(cell.name, {})[seed] = cell
+            else:
+                run_crossval(plan, out, executor, args.resume, progress)
+                cells.setdefault(factor, {})[seed] = out
     progress(f"finished in {time.perf_counter() - start:.1f} s; results in {args.out}")
-    print(report(args.out))
+    if args.seeds:
+        rows = write_seed_table(args.out, cells)
+        print(f"over seeds {', '.join(map(str, seeds))}: mean+/-std over videos (+/-std over seeds)")
+        print("\n".join(",".join(row) for row in rows))
+    else:
+        print(report(args.out))
     return 0
 
 
@@ -212,24 +252,80 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _benchmarks_root() -> Path:
+    """The source checkout this ``factorasm`` was imported from (the folder above the package)."""
+    return Path(__file__).resolve().parents[1]
+
+
+def _load_benchmarks(root: Path) -> ModuleType:
+    """The ``benchmarks`` package beside ``factorasm/`` in the checkout ``root``.
+
+    The benchmarks are not part of the library (an installed wheel does not ship them), so
+    ``factorasm bench`` works from a source checkout only (an editable install or a clone on
+    ``sys.path``); elsewhere a :class:`FactorasmError` says so. The package is loaded from its
+    file, so no other top-level ``benchmarks`` module on ``sys.path`` can stand in for it.
+    """
+    import importlib.util
+
+    init = root / "benchmarks" / "__init__.py"
+    if not (init.is_file() and (root / "pyproject.toml").is_file()):
+        raise FactorasmError(
+            f"`factorasm bench` runs the benchmarks of a source checkout (benchmarks/ beside factorasm/), and "
+            f"{root} has none: this factorasm is installed without its sources. Clone the repository and run "
+            f"`pip install -e .` there to use `factorasm bench`")
+    loaded = sys.modules.get("benchmarks")
+    if loaded is not None:
+        if Path(getattr(loaded, "__file__", None) or "").resolve() != init.resolve():
+            raise FactorasmError(f"a different module named 'benchmarks' is already imported ({loaded.__file__}); "
+                                 f"factorasm bench needs {init}")
+        return loaded
+    spec = importlib.util.spec_from_file_location("benchmarks", init, submodule_search_locations=[str(init.parent)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["benchmarks"] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules["benchmarks"]
+        raise
+    return module
+
+
 def _bench(args: argparse.Namespace) -> int:
-    from factorasm.experiments.bench import bench_crossval, bench_decode, bench_score, bench_symmetry
+    """Load the checkout's benchmarks (:func:`_load_benchmarks`) and run the one named."""
+    import importlib
 
+    if args.repeats < 1:
+        raise FactorasmError(f"--repeats must be >= 1, got {args.repeats}")
+    root = _benchmarks_root()
+    _load_benchmarks(root)
+    bench = importlib.import_module(f"benchmarks.{args.name}")
+    model = root / DEFAULT_MODEL if args.model == DEFAULT_MODEL and not args.model.exists() else args.model
     if args.name == "symmetry":
-        result = bench_symmetry(args.model, args.max_states, args.seed)
+        result = bench.bench_symmetry(model, args.max_states, args.seed, repeats=args.repeats)
     elif args.name == "score":
-        result = bench_score(args.seed)
+        result = bench.bench_score(model, args.seed, frames=args.frames or 8, repeats=args.repeats,
+                                   max_actions=args.max_actions)
     elif args.name == "crossval":
-        result = bench_crossval(args.model, args.seed)
+        result = bench.bench_crossval(model, args.seed)
     elif args.name == "identify":
-        from factorasm.experiments.identify import identification_report
-
-        result = identification_report(args.model, args.seed, args.frames or 200)
+        result = bench.identification_report(model, args.seed, frames=args.frames or 600,
+                                             max_actions=args.max_actions)
     else:
-        result = bench_decode(args.frames or 10_000, args.states, args.max_duration, args.successors, args.seed,
-                              args.batch, args.peer_sizes, args.peer_timeout)
+        result = bench.bench_decode(args.frames or 10_000, args.states, args.max_duration, args.successors, args.seed,
+                                    args.batch, args.repeats, args.reference_sizes, args.peer_sizes, args.peer_timeout)
     print(json.dumps(result) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
     return 0
+
+
+def _shapes(text: str) -> tuple[tuple[int, int, int], ...]:
+    """'1000x30x30,300x100x100' -> ((1000, 30, 30), (300, 100, 100)); '' -> ()."""
+    try:
+        shapes = tuple(tuple(int(v) for v in part.lower().split("x")) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected comma-separated TxSxD sizes, got {text!r}") from error
+    if any(len(shape) != 3 or min(shape) < 1 for shape in shapes):
+        raise argparse.ArgumentTypeError(f"expected comma-separated TxSxD sizes of positive integers, got {text!r}")
+    return shapes
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -275,6 +371,29 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--out", type=Path, required=True, help="PNG file to write")
     plot.set_defaults(run=_plot)
 
+    audit = commands.add_parser("audit", help="measure what a dataset's geometry gives away about its labels")
+    audit.add_argument("data", type=Path, help="dataset folder")
+    audit.add_argument("--tol-m", type=float, default=0.03, help="joint tolerance in metres (default %(default)s)")
+    audit.add_argument("--tol-deg", type=float, default=10.0, help="joint tolerance in degrees (default %(default)s)")
+    audit.add_argument("--json", action="store_true", help="print one JSON object")
+    audit.set_defaults(run=_audit)
+
+    calibrate = commands.add_parser("calibrate", help="fit the twin's knobs to the paper's figures on calibration seeds")
+    calibrate.add_argument("dataset", choices=["ikea-chair"], help="which twin")
+    calibrate.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file (default %(default)s)")
+    calibrate.add_argument("--out", type=Path, default=Path("runs") / "calibration", help="results folder (default %(default)s)")
+    calibrate.add_argument("--seeds", type=_sizes, default=(100, 101),
+                           help="calibration seeds, comma-separated, disjoint from the reported 0-4 (default 100,101)")
+    calibrate.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2",
+                           help="values of one knob to try (repeatable; replaces the default grid of "
+                                "mate_fraction, hand_occlusion and dropout)")
+    calibrate.add_argument("--knob", action="append", default=[], metavar="NAME=VALUE",
+                           help="a knob held fixed for the whole grid (repeatable)")
+    calibrate.add_argument("--factor", default="pairwise_translation", help="the factor calibrated against (default: the paper's)")
+    calibrate.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s)")
+    calibrate.add_argument("--cache", type=Path, default=None, help="where twins are cached")
+    calibrate.set_defaults(run=_calibrate)
+
     crossval = commands.add_parser("crossval", help="cross-validate a model's factor on a dataset (the paper's protocol)")
     crossval.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
     crossval.add_argument("--data", type=Path, default=None,
@@ -296,6 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
     crossval.add_argument("--resume", action="store_true", help="finish a run in --out, keeping its finished folds")
     crossval.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     crossval.add_argument("--seed", type=int, default=0, help="seed of the synthetic twin (default %(default)s)")
+    crossval.add_argument("--seeds", type=_sizes, default=(),
+                          help="several twin seeds, comma-separated (e.g. 0,1,2,3,4): one run each in OUT/seed_N, "
+                               "and OUT/seeds.csv with the spread over videos and over seeds")
     crossval.add_argument("--knob", action="append", default=[], metavar="NAME=VALUE",
                           help="a difficulty knob of the synthetic twin (repeatable)")
     crossval.add_argument("--cache", type=Path, default=None,
@@ -316,23 +438,37 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("out", type=Path, help="a crossval --out folder")
     report.set_defaults(run=_report)
 
-    bench = commands.add_parser("bench", help="run a benchmark and print its measured figures")
+    bench = commands.add_parser(
+        "bench", help="run a benchmark of the source checkout's benchmarks/ and print its measured figures",
+        description="Benchmarks live in benchmarks/ beside the library (a source checkout only). Timed figures "
+                    "are the best and the median of --repeats interleaved runs after one warm-up run.")
     bench.add_argument("name", choices=["symmetry", "decode", "score", "identify", "crossval"],
-                       help="symmetry: canonical keys and look-ups; decode: semi-Markov inference; "
-                            "score: the pose-graph factor's naive GTSAM, cached GTSAM and fast paths; "
-                            "identify: how often each factor ranks the true state first (--frames, default 200); "
-                            "crossval: the full 18-fold run on 1 and 2 local workers and a 2-worker Dask LocalCluster")
-    bench.add_argument("--frames", type=int, default=None, help="decode: T (default 10000); identify: frames (default 200)")
+                       help="symmetry: canonical keys and look-ups, cold and warm; "
+                            "decode: semi-Markov inference beside the plain O(T D S^2) DP and torch-struct; "
+                            "score: the pose-graph fast path against one-Pose3-per-component GTSAM and the per-part "
+                            "GTSAM graphs on the chair twin; identify: how often each factor ranks a twin frame's "
+                            "true state first; crossval: the full 18-fold run on 1 and 2 local workers and a "
+                            "2-worker Dask LocalCluster")
+    bench.add_argument("--frames", type=int, default=None,
+                       help="decode: T (default 10000); score: frames the GTSAM formulation runs on (default 8); "
+                            "identify: evaluation frames (default 600)")
+    bench.add_argument("--repeats", type=int, default=3, help="timed runs after the warm-up (default %(default)s)")
     bench.add_argument("--states", type=int, default=300, help="decode: S (default %(default)s)")
     bench.add_argument("--max-duration", type=int, default=300, help="decode: D (default %(default)s)")
     bench.add_argument("--successors", type=int, default=10, help="decode: sparse successors per state")
     bench.add_argument("--batch", type=int, default=8, help="decode: sequences in the batched call")
-    bench.add_argument("--peer-sizes", type=_sizes, default=(25, 50, 100),
-                       help="decode: torch-struct's T values, comma-separated, '' for none (default 25,50,100)")
+    bench.add_argument("--reference-sizes", type=_shapes, default=((1000, 30, 30), (300, 100, 100)),
+                       help="decode: TxSxD problems for the plain DP and the library, comma-separated "
+                            "(default 1000x30x30,300x100x100; the peer's sizes are added)")
+    bench.add_argument("--peer-sizes", type=_sizes, default=(25,),
+                       help="decode: torch-struct's T values at S=10, D=30, comma-separated, '' for none (default 25)")
     bench.add_argument("--peer-timeout", type=float, default=60.0, help="decode: seconds allowed per torch-struct call")
-    bench.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file (default %(default)s)")
-    bench.add_argument("--max-states", type=int, default=2000, help="states to enumerate (default %(default)s)")
-    bench.add_argument("--seed", type=int, default=0, help="seed of the random relabellings")
+    bench.add_argument("--model", type=Path, default=DEFAULT_MODEL,
+                       help="model file (default %(default)s, from the checkout when not in the current folder)")
+    bench.add_argument("--max-states", type=int, default=2000, help="symmetry: states to enumerate (default %(default)s)")
+    bench.add_argument("--max-actions", type=int, default=None,
+                       help="score, identify: only hypotheses within this many actions of the empty state")
+    bench.add_argument("--seed", type=int, default=0, help="seed of the twin, the random problems and relabellings")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(run=_bench)
 

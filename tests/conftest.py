@@ -1,4 +1,4 @@
-"""Shared fixtures: the shipped models, small symmetric models, and the ../shared data folder."""
+"""Shared fixtures: the shipped models, a chair build, small symmetric models, and the ../shared data folder."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from factorasm.assembly import AssemblyModel, load_model, model_from_dict
+from factorasm.data.synthetic import FINISHED_CHAIR
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -19,6 +20,11 @@ settings.register_profile(
 )
 settings.register_profile("ci", parent=settings.get_profile("default"), max_examples=40, derandomize=True)
 settings.load_profile("ci" if os.environ.get("CI") else "default")
+
+
+CHAIR_BUILD = FINISHED_CHAIR
+"""A build of the chair (models/ikea_chair.toml) in the paper's label notation, one edge per
+action, in the manual's step order: the tests' fixture (not imported from the command line)."""
 
 
 def shared_folder(name: str) -> Path:

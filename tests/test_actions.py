@@ -6,8 +6,8 @@ import numpy as np
 
 from factorasm.assembly import AssemblyState, StateVocabulary, relabel
 from factorasm.assembly.labels import parse_paper_label, state_sequence
-from factorasm.cli import CHAIR_BUILD
 from factorasm.experiments.actions import ActionVocabulary, assembly_and_action_report
+from tests.conftest import CHAIR_BUILD
 
 
 def chair_states(chair, build=CHAIR_BUILD):

@@ -147,7 +147,7 @@ def test_states_are_immutable_hashable_and_pickle(chair):
 # ------------------------------------------------------------------------------- geometry
 def test_finished_chair_is_physically_plausible(chair):
     from factorasm.assembly.labels import parse_paper_label, state_sequence
-    from factorasm.cli import CHAIR_BUILD
+    from tests.conftest import CHAIR_BUILD
 
     rows = [parse_paper_label(t, start=2.0 * i, end=2.0 * i + 1) for i, t in enumerate(CHAIR_BUILD)]
     final = state_sequence(rows, chair)[-1]

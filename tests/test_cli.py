@@ -6,8 +6,6 @@ import json
 import subprocess
 import sys
 
-import pytest
-
 from factorasm.cli import main
 from tests.conftest import ROOT
 
@@ -57,33 +55,36 @@ def test_console_entry_point_is_installed():
     assert result.returncode == 0 and "demo" in result.stdout and "bench" in result.stdout
 
 
-def test_bench_decode_prints_times_and_memory(capsys):
-    assert main(["bench", "decode", "--frames", "48", "--states", "6", "--max-duration", "5",
-                 "--successors", "2", "--batch", "4", "--peer-sizes", "6", "--json"]) == 0
+def test_bench_decode_prints_times_memory_and_the_reference_dp(capsys):
+    assert main(["bench", "decode", "--frames", "48", "--states", "6", "--max-duration", "5", "--successors", "2",
+                 "--batch", "4", "--repeats", "2", "--reference-sizes", "20x3x4", "--peer-sizes", "6", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     for case in ("dense", "sparse", "sparse_durations"):
         for method in ("decode", "log_partition"):
-            assert result[f"{case}_{method}_s"] >= 0 and result[f"{case}_{method}_peak_mb"] >= 0
-    assert result["batch_frames_each"] == 12 and result["batch_max_abs_difference"] < 1e-9
-    if result["peer"] == "torch-struct":
-        assert result["peer_largest_completed_T"] == 6 and result["speedup_log_partition"] > 0
-    assert main(["bench", "decode", "--frames", "20", "--states", "3", "--max-duration", "4",
-                 "--successors", "1", "--peer-sizes", "", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["peer"] == "not run (no sizes)"
+            figures = result["library"][case]
+            assert 0 < figures[f"{method}_s"]["best"] <= figures[f"{method}_s"]["median"]
+            assert figures[f"{method}_peak_mb"] >= 0
+    assert result["batch"]["frames_each"] == 12 and result["batch"]["max_abs_difference"] < 1e-9
+    sizes = [(r["T"], r["S"], r["D"]) for r in result["reference"]]
+    assert sizes[0] == (20, 3, 4)
+    for record in result["reference"]:
+        assert record["log_partition_abs_difference"] < 1e-9 and record["viterbi_score_abs_difference"] < 1e-9
+        assert record["same_segmentation"] is True and record["reference_over_ours_log_partition"] > 0
+    if result["peer"]["peer"] == "torch-struct":
+        (peer,) = result["peer"]["completed"]
+        assert peer["T"] == 6 and (6, 10, 30) in sizes and peer["torch_struct_over_reference_log_partition"] > 0
+        assert peer["log_partition_abs_difference_vs_ours"] < 1e-9
+    assert main(["bench", "decode", "--frames", "20", "--states", "3", "--max-duration", "4", "--successors", "1",
+                 "--repeats", "1", "--reference-sizes", "", "--peer-sizes", "", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["peer"] == {"peer": "not run (no sizes)"} and result["reference"] == []
 
 
-def test_score_and_identify_benchmarks_measure_side_by_side():
-    from factorasm.experiments.bench import bench_score
-    from factorasm.experiments.identify import identification_report
+def test_bench_needs_the_source_checkout(tmp_path, monkeypatch, capsys):
+    from factorasm import cli
 
-    result = bench_score(seed=1, naive_frames=2, gtsam_frames=2, sizes=((4, 5, 6),), parallel_gtsam_frames=4)
-    rates = result["N4_S5_T6_scores_per_s"]
-    assert set(rates) == {"naive_gtsam", "cached_gtsam", "fast"} and min(rates.values()) > 0
-    assert result["N4_S5_T6_fast_vs_naive_relative_difference_true_states_max"] < 1e-3
-    assert result["parallel_fast_2_workers_max_abs_difference"] < 1e-8  # summation order only
-    report = identification_report(ROOT / "models" / "ikea_chair.toml", seed=2, frames=12,
-                                   missing_rates=(0.0,), max_actions=2)
-    assert report["states"] == 1 + 10 + 61
-    outcome = report["missing_0pct_pose_graph"]
-    assert outcome["unique_best"] + outcome["tied"] + outcome["beaten"] == pytest.approx(1.0)
-    assert outcome["beaten"] == 0.0
+    monkeypatch.setattr(cli, "_benchmarks_root", lambda: tmp_path)  # an install without benchmarks/
+    assert main(["bench", "decode", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("factorasm: error:") and "benchmarks" in err and "pip install -e ." in err
+    assert main(["bench", "decode", "--repeats", "0"]) == 2

@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 
 from factorasm.assembly.labels import parse_paper_label
-from factorasm.cli import CHAIR_BUILD
 from factorasm.data.dataset import MarkerTable, load_dataset, write_dataset
 from factorasm.data.simulated_poses import simulate_pose_observations
 from factorasm.errors import DatasetFormatError, LabelFormatError, ModelFileError
 from factorasm.geometry.lie import inverse, se3_exp, se3_log
-from tests.conftest import ROOT
+from tests.conftest import CHAIR_BUILD, ROOT
 
 MODEL = ROOT / "models" / "ikea_chair.toml"
 

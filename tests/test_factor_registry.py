@@ -10,7 +10,6 @@ import pytest
 
 from factorasm.assembly import AssemblyState, load_model, model_from_dict
 from factorasm.assembly.labels import parse_paper_label, state_sequence
-from factorasm.cli import CHAIR_BUILD
 from factorasm.data.observations import PoseObservations
 from factorasm.data.simulated_poses import simulate_pose_observations
 from factorasm.errors import FactorConfigError, ModelFileError
@@ -24,7 +23,7 @@ from factorasm.factors import (
 )
 from factorasm.factors.parallel import ParallelScorer
 from factorasm.geometry.se3 import make_pose
-from tests.conftest import ROOT
+from tests.conftest import CHAIR_BUILD, ROOT
 
 
 def chair_build(chair):

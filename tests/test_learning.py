@@ -10,7 +10,13 @@ import torch
 
 from factorasm.errors import SegmentalInputError
 from factorasm.segmental import SemiMarkovCRF, labels_to_segments, segments_to_labels
-from factorasm.segmental.learning import conditional_log_likelihood, fit_weights, grid_search, log_partition
+from factorasm.segmental.learning import (
+    conditional_log_likelihood,
+    fit_weights,
+    grid_search,
+    log_partition,
+    path_terms,
+)
 
 
 def chain_crf(num_states: int = 4, max_duration: int = 8, durations: bool = True, **weights) -> SemiMarkovCRF:
@@ -28,6 +34,34 @@ def test_log_partition_gradients_equal_finite_differences():
     scores = torch.tensor(np.random.default_rng(0).normal(size=(7, 3)), requires_grad=True)
     weights = torch.tensor([0.8, 1.3, 0.6], dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda x, w: log_partition(crf, [x], w), (scores, weights), atol=1e-6)
+
+
+def test_log_partition_gradients_are_the_enumerated_posteriors():
+    """README, "Learning": the gradient of log Z comes exactly from the posteriors. By
+    enumerating every labelling ``y`` (probability ``p(y) = exp(score(y) - log Z)``):
+    ``d log Z / d x[t, s] = w_obs P(y_t = s)`` and ``d log Z / d w = E_p[terms(y)]``, the
+    unweighted observation, sequence and duration terms, to 1e-9."""
+    crf = chain_crf(num_states=2, max_duration=3, w_obs=0.8, w_seq=1.3, w_dur=0.6)
+    scores = np.random.default_rng(10).normal(size=(6, 2))
+    values, frames, terms = [], [], []
+    for states in itertools.product(range(2), repeat=len(scores)):
+        labels = np.array(states)
+        value = crf.score(scores, labels_to_segments(labels))
+        if not np.isfinite(value):
+            continue
+        observation, sequence, duration = path_terms(crf, torch.from_numpy(scores), labels)
+        values.append(value)
+        frames.append(np.eye(2)[labels])
+        terms.append([float(observation), sequence, duration])
+    probability = np.exp(np.array(values) - np.logaddexp.reduce(values))
+    x = torch.tensor(scores, requires_grad=True)
+    w = torch.tensor(crf.weights, dtype=torch.float64, requires_grad=True)
+    log_z = log_partition(crf, [x], w)
+    log_z.sum().backward()
+    assert float(log_z.detach()[0]) == pytest.approx(np.logaddexp.reduce(values), abs=1e-9)
+    frame_posterior = np.einsum("n,nts->ts", probability, np.array(frames))
+    np.testing.assert_allclose(x.grad.numpy(), crf.w_obs * frame_posterior, atol=1e-9)
+    np.testing.assert_allclose(w.grad.numpy(), probability @ np.array(terms), atol=1e-9)
 
 
 def test_gradients_of_a_padded_batch_reach_each_sequence():

@@ -18,9 +18,12 @@ from factorasm.experiments.metrics import (
     action_labels,
     edit_score,
     f1_at_k,
+    f1_counts,
+    f1_from_counts,
     format_mean_std,
     mean_std,
     overlap_score,
+    pooled_f1_at_k,
     segment_transitions,
     segments,
     video_report,
@@ -234,6 +237,61 @@ def test_f1_threshold_is_inclusive_and_exact() -> None:
     assert f1_at_k([1, 1, 0, 0], [1, 1, 1, 1], 50, background=0) == 100.0
     assert f1_at_k([1, 1, 0, 0], [1, 1, 1, 1], 50.01, background=0) == 0.0
     assert f1_at_k([1, 1, 1, 1], [1, 1, 1, 1], 100) == 100.0
+
+
+# --------------------------------------------------------------------------------------------
+# F1 pooled over videos (MS-TCN's convention: TP, FP, FN summed, then F1)
+
+
+def test_f1_counts_of_the_worked_examples() -> None:
+    # PRED_A: IoUs 2/3, 2/3, 1 -> k=50: TP 3; k=75: TP 1, FP 2, FN 2
+    assert f1_counts(PRED_A, TRUE_A, 50) == (3, 0, 0)
+    assert f1_counts(PRED_A, TRUE_A, 75) == (1, 2, 2)
+    # PRED_B (background 0): IoUs 0.2, 0.4, 0.6 -> k=25: TP 2, FP 1, FN 1
+    assert f1_counts(PRED_B, TRUE_B, 25, background=0) == (2, 1, 1)
+    # without background removal, pred's three 0-segments are FPs as well
+    assert f1_counts(PRED_B, TRUE_B, 10) == (3, 3, 0)
+    assert f1_counts([], [], 50) == (0, 0, 0)
+
+
+def test_f1_from_counts_by_hand() -> None:
+    # P = 2/3, R = 2/5 -> F1 = 2 (4/15) / (16/15) = 1/2 = 2 TP / (2 TP + FP + FN) = 4 / 8
+    assert f1_from_counts(2, 1, 3) == approx(50.0)
+    assert f1_from_counts(0, 0, 0) == 100.0  # no segments on either side
+    assert f1_from_counts(0, 4, 0) == 0.0 and f1_from_counts(0, 0, 4) == 0.0
+    for bad in ((-1, 0, 0), (1.5, 0, 0), (True, 0, 0)):
+        with pytest.raises(ValueError, match="non-negative integer count"):
+            f1_from_counts(*bad)
+
+
+def test_pooled_f1_differs_from_the_mean_over_videos_by_hand() -> None:
+    # video 1 = PRED_A/TRUE_A at k=75: TP 1, FP 2, FN 2, F1 1/3.
+    # video 2: one true segment, predicted exactly: TP 1, FP 0, FN 0, F1 1.
+    # video 3: PRED_B/TRUE_B without background at k=75: IoUs 0.2, 0.4, 0.6 all fail and the
+    #   three 0-segments have no true 0 -> TP 0, FP 6, FN 3, F1 0.
+    preds = [PRED_A, [4, 4, 4], PRED_B]
+    trues = [TRUE_A, [4, 4, 4], TRUE_B]
+    assert [f1_counts(p, t, 75) for p, t in zip(preds, trues)] == [(1, 2, 2), (1, 0, 0), (0, 6, 3)]
+    # pooled: TP 2, FP 8, FN 5 -> P = 2/10, R = 2/7 -> F1 = 2 TP / (2 TP + FP + FN) = 4/17
+    assert pooled_f1_at_k(preds, trues, 75) == approx(400 / 17)
+    # the per-video mean is (1/3 + 1 + 0) / 3 = 4/9: a different number
+    assert np.mean([f1_at_k(p, t, 75) for p, t in zip(preds, trues)]) == approx(400 / 9)
+    # one video: pooled == per video
+    assert pooled_f1_at_k([PRED_B], [TRUE_B], 25, background=0) == f1_at_k(PRED_B, TRUE_B, 25, background=0)
+    # a video with no segments at all adds nothing
+    assert pooled_f1_at_k(preds + [[0, 0]], trues + [[0, 0]], 75, background=0) == pooled_f1_at_k(
+        preds + [[]], trues + [[]], 75, background=0)
+
+
+def test_pooled_f1_refuses_mismatched_or_empty_inputs() -> None:
+    with pytest.raises(ValueError, match="one prediction per truth"):
+        pooled_f1_at_k([[1, 1]], [[1, 1], [2, 2]], 50)
+    with pytest.raises(ValueError, match="at least one video"):
+        pooled_f1_at_k([], [], 50)
+    with pytest.raises(ValueError, match="video 1: pred: expected the same number of frames"):
+        pooled_f1_at_k([[1], [1, 2]], [[1], [1]], 50)
+    with pytest.raises(ValueError, match="sequences"):
+        pooled_f1_at_k(np.array([[1, 1]]), [[1, 1]], 50)
 
 
 # --------------------------------------------------------------------------------------------

@@ -70,3 +70,29 @@ def test_model_order_and_unknown_parts(chair):
     assert obs.observed[:, chair.part_index["seat"]].all() and not obs.observed[:, chair.part_index["backrest"]].any()
     with pytest.raises(PoseInputError, match="parts the model 'ikea_chair' lacks: \\['stool'\\]; its parts: left_side"):
         PoseObservations.create(["seat", "stool"], array).for_model(chair)
+
+
+@pytest.mark.parametrize("deviation, outcome", [
+    (5e-7, "kept"), (2e-6, "projected"), (0.0099, "projected"), (0.0101, "refused"),
+])
+def test_rotations_are_kept_to_1e_6_projected_to_1e_2_and_refused_beyond(deviation, outcome):
+    """README, "Bad input": a rotation within 1e-2 of orthonormal (largest entry of
+    ``|R^T R - I|``) is replaced by the closest rotation with a warning, one further off is
+    refused; within 1e-6 (round-off) it is taken as it is, silently. Scaling ``R`` by ``c``
+    gives ``R^T R - I = (c^2 - 1) I``."""
+    import warnings
+
+    array = poses()
+    original = array[0, 0, :3, :3].copy()
+    array[0, 0, :3, :3] *= np.sqrt(1.0 + deviation)
+    if outcome == "refused":
+        with pytest.raises(PoseInputError, match="part 'a' at frame 0 has a rotation more than 0.01 from"):
+            PoseObservations.create(["a", "b"], array)
+        return
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        obs = PoseObservations.create(["a", "b"], array)
+    projected = [w for w in caught if issubclass(w.category, RotationProjectedWarning)]
+    assert len(projected) == (outcome == "projected")
+    expected = original if outcome == "projected" else array[0, 0, :3, :3]
+    np.testing.assert_allclose(obs.poses[0, 0, :3, :3], expected, atol=1e-12)

@@ -1,7 +1,7 @@
 """Our semi-Markov CRF against a peer implementation: torch-struct's SemiMarkovCRF (Rush 2020).
 
 torch-struct is a test-only dependency (``pip install torch-struct``); without it this file is
-skipped. See factorasm/experiments/peer.py for how our model maps onto its potentials.
+skipped. See benchmarks/peer.py for how our model maps onto its potentials.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ torch_struct = pytest.importorskip("torch_struct")
 from hypothesis import given
 from hypothesis import strategies as st
 
-from factorasm.experiments.peer import (
+from benchmarks.peer import (
     _distribution,
     peer_problem,
     time_torch_struct,
@@ -163,5 +163,9 @@ def test_time_torch_struct_small_problem_and_timeout():
     timing = time_torch_struct(8, 3, 4, seed=1, timeout_s=60.0)
     assert timing is not None
     assert {k: timing[k] for k in ("T", "S", "D")} == {"T": 8, "S": 3, "D": 4}
-    assert 0 <= timing["log_partition_s"] < 60 and 0 <= timing["argmax_s"] < 60
+    assert 0 <= timing["log_partition_s"] <= timing["log_partition_median_s"] < 60
+    assert 0 <= timing["argmax_s"] <= timing["argmax_median_s"] < 60
+    crf, scores = peer_problem(8, 3, 4, seed=1)  # the child's values are ours, warm runs included
+    assert timing["log_partition"] == pytest.approx(crf.log_partition(scores), abs=TOL)
+    assert timing["argmax_score"] == pytest.approx(crf.score(scores, crf.decode_segments(scores)), abs=TOL)
     assert time_torch_struct(8, 3, 4, seed=1, timeout_s=0.0) is None

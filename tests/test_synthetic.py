@@ -1,18 +1,28 @@
 """The synthetic IKEA-chair twin: deterministic, round-trips through the dataset format, and
-shows what it claims (grammar-following builds with undone mistakes, durations, detections)."""
+shows what it claims (manual-order builds with undone mistakes, durations, physical events
+inside the labels, continuous motion, detections that identify the states)."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import subprocess
 
 import numpy as np
 import pytest
 
-from factorasm.assembly.labels import actions_from_labels, state_sequence
+from factorasm.assembly.labels import actions_from_labels, parse_paper_label, state_sequence
 from factorasm.cli import main
 from factorasm.data.dataset import load_dataset, write_dataset
-from factorasm.data.synthetic import CHAIR_MODEL, TwinConfig, build_actions, twin_videos
+from factorasm.data.synthetic import (
+    CHAIR_MODEL,
+    FINISHED_CHAIR,
+    TwinConfig,
+    build_actions,
+    manual_steps,
+    twin_videos,
+)
+from factorasm.data.synthetic.audit import audit_dataset
 from factorasm.factors import PoseGraphFactor
 
 SMALL = TwinConfig(participants=1)
@@ -63,27 +73,104 @@ def test_durations_follow_the_stated_medians():
     durations = {condition: [] for condition in ("efficient", "youtuber")}
     for name, (_, rows) in twin["videos"].items():
         durations[name.split("_")[1]] += [r.end - r.start for r in {(r.start, r.end): r for r in rows}.values()]
+    # Medians as stated; youtubers 1.6x slower, and a little more: fastening takes at least
+    # fasten_min_s x the slowdown (4 s), which lengthens their shortest actions.
     assert np.median(durations["efficient"]) == pytest.approx(11.0, rel=0.15)
-    assert np.median(durations["youtuber"]) == pytest.approx(11.0 * 1.6, rel=0.15)
+    assert 1.6 * 0.9 <= np.median(durations["youtuber"]) / np.median(durations["efficient"]) <= 1.6 * 1.3
 
 
-def test_fused_poses_of_the_twin_identify_its_states(chair, tmp_path):
-    """End to end: detections -> fused part poses -> the pose-graph score puts the labelled
-    state on top (ties included) in nearly every frame of a video, with its outliers and
-    dropouts: the fusion drops detections far from the medoid."""
+def test_fused_poses_of_the_twin_identify_its_physical_states(chair, tmp_path):
+    """End to end: detections -> fused part poses -> the pose-graph score puts the physically
+    holding state on top (ties included) in nearly every frame, through hand occlusion,
+    calibration errors, joint slack, correlated noise and pose flips. Against the labelled
+    state it does worse: the parts mate before the annotated end of each action."""
     twin = twin_videos(seed=4, config=SMALL)
     root = write_dataset(tmp_path / "twin", "t", CHAIR_MODEL, 2.0, twin["cameras"], twin["bundles"], twin["videos"])
     dataset = load_dataset(root)
     video = dataset.videos[0]
     times, observations = dataset.part_observations(video)
     states = state_sequence(video.labels, chair)
+    changes = np.array([t for t, _ in twin["physical"][video.name].changes])
     ends = sorted({r.end for r in video.labels})
-    truth = [states[np.searchsorted(ends, t, side="right")] for t in times]
     distinct = list({s.canonical_key(): s for s in states}.values())
     scores = PoseGraphFactor().score(observations, distinct)
-    index = [next(i for i, s in enumerate(distinct) if s.equivalent(t)) for t in truth]
-    on_top = scores[np.arange(len(times)), index] >= scores.max(axis=1) - 1e-6 * np.maximum(1, np.abs(scores.max(axis=1)))
-    assert on_top.mean() > 0.95
+    on_top = {}
+    for truth_name, boundaries in (("physical", changes), ("labels", ends)):
+        truth = [states[np.searchsorted(boundaries, t, side="right")] for t in times]
+        index = [next(i for i, s in enumerate(distinct) if s.equivalent(t)) for t in truth]
+        best = scores.max(axis=1)
+        on_top[truth_name] = (scores[np.arange(len(times)), index] >= best - 1e-6 * np.maximum(1, np.abs(best))).mean()
+    assert on_top["physical"] > 0.95
+    assert on_top["labels"] < on_top["physical"] - 0.03
+
+
+def test_default_builds_follow_the_manuals_step_order(chair):
+    """With no swaps every video is the manual's steps in order (not sorted by part name);
+    with the default swap rate, any video that differs does so by swapping adjacent steps."""
+    manual = manual_steps([parse_paper_label(t) for t in FINISHED_CHAIR])
+    assert manual[0].parts == ("left_side", "front_beam") or set(manual[0].parts) == {"left_side", "front_beam"}
+    assert [tuple(sorted(j.parts)) for j in manual][:2] == [("front_beam", "left_side"), ("back_beam", "left_side")]
+    for config, exact in ((TwinConfig(participants=2, swap_rate=0.0), True), (TwinConfig(participants=9), False)):
+        for _, rows in twin_videos(seed=11, config=config)["videos"].values():
+            done = [a.action for a in actions_from_labels(rows, chair)]
+            order = [manual.index(next(iter(a.added))) for a in done]
+            if exact:
+                assert order == list(range(8))
+            else:
+                assert sorted(order) == list(range(8))
+                assert all(abs(a - b) <= 2 for a, b in zip(order, range(8)))
+
+
+def test_physical_state_changes_fall_inside_the_labelled_actions():
+    """Every physical change (mate or separation) lies inside its action's labelled interval,
+    at least half a second from either boundary; label boundaries are never the changes."""
+    twin = twin_videos(seed=5, config=TwinConfig(participants=3))
+    gaps = []
+    for name, (_, rows) in twin["videos"].items():
+        intervals = sorted({(r.start, r.end) for r in rows})
+        changes = [t for t, _ in twin["physical"][name].changes]
+        assert len(changes) == len(intervals)
+        for (start, end), change in zip(intervals, changes):
+            assert start + 0.5 <= change <= end - 0.99
+            gaps.append(end - change)
+    assert np.median(gaps) > 2.0
+
+
+def test_nothing_teleports_and_hands_move_at_hand_speed():
+    """True part positions move at most the hand speed's worth between frames (minimum-jerk
+    carries at 0.6 m/s), and parts that are not handled do not move (except when their whole
+    component is turned or shown, which is handled)."""
+    config = TwinConfig(participants=2)
+    for events in twin_videos(seed=6, config=config)["physical"].values():
+        step = np.linalg.norm(np.diff(events.poses[:, :, :3, 3], axis=0), axis=-1)
+        assert step.max() <= config.hand_speed_m_per_s / config.frame_rate_hz * 1.05 + 1e-9
+        idle = ~(events.handled[1:] | events.handled[:-1])
+        assert step[idle].max(initial=0.0) < 1e-9
+
+
+def test_the_twin_gives_no_boundary_away_and_no_fused_part_jumps(tmp_path, capsys):
+    """The audit of a written twin: few connect actions whose parts come within 3 cm / 10 deg
+    of the joint only at the labelled end (the old twin: 59%), and no fused jump over 0.5 m."""
+    assert main(["simulate", "ikea-chair", "--out", str(tmp_path / "twin"), "--seed", "7",
+                 "--knob", "participants=3"]) == 0
+    report = audit_dataset(load_dataset(tmp_path / "twin"))
+    assert report.connect_actions == 48
+    assert report.onset_at_end / report.connect_actions <= 0.25
+    assert report.settled_at_end / report.connect_actions <= 0.25
+    assert report.max_jump_m < 0.5
+    capsys.readouterr()
+    assert main(["audit", str(tmp_path / "twin"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == report.as_dict()
+
+
+def test_larger_markers_are_seen_more_and_measured_better():
+    """``marker_length_m`` acts: detections need enough pixels, and noise falls with size."""
+    counts = {}
+    for length in (0.05, 0.12):
+        twin = twin_videos(seed=8, config=TwinConfig(participants=1, marker_length_m=length))
+        tables = [t for tables, _ in twin["videos"].values() for t in tables.values()]
+        counts[length] = sum(len(t.timestamp) for t in tables)
+    assert counts[0.12] > 1.3 * counts[0.05]
 
 
 def test_bad_knobs_are_refused_by_name(capsys):

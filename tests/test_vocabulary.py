@@ -8,8 +8,8 @@ import pytest
 
 from factorasm.assembly import AssemblyState, Joint, StateVocabulary, reachable_states, relabel
 from factorasm.assembly.labels import parse_paper_label, state_sequence
-from factorasm.cli import CHAIR_BUILD
 from factorasm.errors import AssemblyError, OutOfVocabularyError
+from tests.conftest import CHAIR_BUILD
 
 
 def all_single_joints(model) -> list[Joint]:

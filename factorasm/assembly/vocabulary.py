@@ -1,4 +1,11 @@
-"""State vocabularies: index <-> canonical assembly state, and reachable-state enumeration."""
+"""State vocabularies: index <-> canonical assembly state, and reachable-state enumeration.
+
+A symmetry class of states has many labelled members (identical parts swapped, symmetric parts
+turned); a vocabulary stores one of them, its *representative*. Where the representative must
+not depend on where a state was first seen (cross-validation: not on a test video's labels),
+use :func:`canonical_form` (the orbit's least member) or the reachable enumeration's
+(:meth:`StateVocabulary.from_reachable`), both functions of the model alone.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +18,7 @@ from factorasm.assembly.actions import Action
 from factorasm.assembly.joints import Joint
 from factorasm.assembly.model import AssemblyModel
 from factorasm.assembly.state import AssemblyState
-from factorasm.assembly.symmetry import CanonicalKey
+from factorasm.assembly.symmetry import CanonicalKey, state_variants
 from factorasm.errors import AssemblyError, OutOfVocabularyError
 
 
@@ -72,6 +79,21 @@ class StateVocabulary:
         return vocab
 
     @classmethod
+    def canonical(cls, model: AssemblyModel, states: Iterable[AssemblyState]) -> StateVocabulary:
+        """Vocabulary of the classes of ``states``, each stored as its :func:`canonical_form`,
+        indexed in :func:`state_order_key` order: index and representative are functions of
+        the set of classes alone (not of the order, labelling or multiplicity of ``states``)."""
+        forms: dict[frozenset[Joint], AssemblyState] = {}
+        seen: set[CanonicalKey] = set()
+        for state in states:
+            key = state.canonical_key()
+            if key not in seen:
+                seen.add(key)
+                form = canonical_form(state)
+                forms[form.joints] = form
+        return cls(model, sorted(forms.values(), key=state_order_key))
+
+    @classmethod
     def from_reachable(
         cls, model: AssemblyModel, max_states: int | None = None, max_actions: int | None = None
     ) -> StateVocabulary:
@@ -105,6 +127,24 @@ class StateVocabulary:
             model,
             (AssemblyState.from_joints(model, (Joint(*row) for row in joints)) for joints in payload["states"]),
         )
+
+
+def state_order_key(state: AssemblyState) -> tuple[int, tuple[Joint, ...]]:
+    """A total order on labelled states: fewer joints first, then the sorted joint lists
+    compared lexicographically (a joint compares as its (part_a, contact_a, part_b, contact_b,
+    twist_deg) tuple)."""
+    return len(state.joints), tuple(sorted(state.joints))
+
+
+def canonical_form(state: AssemblyState, max_group_size: int = 100_000) -> AssemblyState:
+    """The least member of ``state``'s symmetry class under :func:`state_order_key`.
+
+    Equivalent states have one orbit (:func:`~factorasm.assembly.symmetry.state_variants`), so
+    they share one canonical form: a representative that depends on the model alone. Costs one
+    relabelling per element of the symmetry group G; raises ``ValueError`` when
+    ``|G| > max_group_size``.
+    """
+    return min(state_variants(state, max_group_size), key=state_order_key)
 
 
 def feasible_connections(state: AssemblyState) -> Iterator[tuple[Action, AssemblyState]]:

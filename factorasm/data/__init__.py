@@ -1,1 +1,2 @@
-"""Datasets: on-disk formats, loaders and readers of public annotation formats."""
+"""Datasets: on-disk formats, loaders, readers of public annotation formats, and the synthetic
+twins (``factorasm.data.synthetic``) that write the format."""

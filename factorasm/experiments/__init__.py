@@ -1,1 +1,3 @@
-"""Experiments: benchmarks now; metrics, cross-validation, reports and plots as they land."""
+"""Experiments: metrics, cross-validation (protocol, executors, outputs, reports, plots),
+experiments over several twin seeds, and calibrating the twin's knobs to the paper.
+Benchmarks live beside the package, in ``benchmarks/``."""

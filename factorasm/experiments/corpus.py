@@ -1,9 +1,24 @@
 """A dataset made ready for cross-validation: per video, frame truths and factor terms.
 
 Frames are the video's detection times. The true state of a frame at time ``t`` is the state
-after every labelled action that ended by ``t`` (an action's effect holds from its end). The
-candidate states are those the labels of all videos attest (``"closed"``: each fold then keeps
-its training videos' ones) or the model's reachable states (``"open"``).
+after every labelled action that ended by ``t`` (an action's effect holds from its end).
+
+**Candidates** (:func:`candidate_states`), the states every video's truth and factor terms
+index. Their order breaks exact score ties (argmax and the Viterbi backtrack keep the lowest
+index) and their stored labellings (representatives) are what the factors score, so neither
+may come from a video's labels, or a test video would reach its fold:
+
+- ``"open"``: the model's reachable states in the order of the breadth-first enumeration
+  (:func:`~factorasm.assembly.reachable_states`), with its representatives: a function of the
+  model alone, the same whatever any video's labels say.
+- ``"closed"``: the states some video's labels attest (each fold keeps its training videos'
+  ones, :func:`~factorasm.experiments.protocol.fold_columns`), each stored as its
+  :func:`~factorasm.assembly.vocabulary.canonical_form` and indexed in
+  :func:`~factorasm.assembly.vocabulary.state_order_key` order. The set includes the test
+  videos' states (their frames need an index to be scored as out of vocabulary), but a fold
+  never selects them, and no state's representative or relative order depends on which video
+  showed it. Indices can shift when a test video's labels change (a state it alone shows
+  appears or goes); the predicted *states* do not.
 """
 
 from __future__ import annotations
@@ -14,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.assembly import AssemblyState, StateVocabulary
+from factorasm.assembly import AssemblyModel, AssemblyState, StateVocabulary, reachable_states
 from factorasm.assembly.labels import state_sequence
 from factorasm.data.dataset import Dataset, Video
 from factorasm.experiments.actions import single_steps
@@ -41,15 +56,36 @@ def frame_states(dataset: Dataset, video: Video, times: NDArray[np.float64]) -> 
     return [states[int(np.searchsorted(ends, t, side="right"))] for t in times]
 
 
+def attested_states(dataset: Dataset) -> list[AssemblyState]:
+    """Every state some video's labels pass through, as labelled (repeats included)."""
+    return [state for v in dataset.videos
+            for state in state_sequence(v.labels, dataset.model, source=v.folder / "labels.csv")]
+
+
 def candidate_states(dataset: Dataset, vocabulary: str) -> StateVocabulary:
-    """Every state the labels attest (in order of first appearance), and for ``"open"`` then
-    every reachable state of the model."""
-    attested = StateVocabulary.from_sequences(dataset.model, (
-        state_sequence(v.labels, dataset.model, source=v.folder / "labels.csv") for v in dataset.videos))
-    if vocabulary == "open":
-        for state in StateVocabulary.from_reachable(dataset.model):
-            attested.add(state)
-    return attested
+    """The corpus candidates of ``vocabulary`` (module docstring): ``"closed"``, the attested
+    classes in canonical form and order; ``"open"``, the reachable enumeration, then any attested
+    class it lacks (none when the labels are valid: every valid state is reachable), in canonical
+    form and order."""
+    attested = attested_states(dataset)
+    if vocabulary == "closed":
+        return StateVocabulary.canonical(dataset.model, attested)
+    candidates = reachable_vocabulary(dataset.model)
+    for state in StateVocabulary.canonical(dataset.model, (s for s in attested if s not in candidates)):
+        candidates.add(state)
+    return candidates
+
+
+_REACHABLE: dict[str, tuple[AssemblyState, ...]] = {}
+
+
+def reachable_vocabulary(model: AssemblyModel) -> StateVocabulary:
+    """A new vocabulary of the model's reachable states in enumeration order
+    (:meth:`StateVocabulary.from_reachable`); the enumeration (seconds for the chair's 1,779
+    states) runs once per process and model, as the ablation prepares one corpus per factor."""
+    if model.fingerprint not in _REACHABLE:
+        _REACHABLE[model.fingerprint] = tuple(reachable_states(model))
+    return StateVocabulary(model, _REACHABLE[model.fingerprint])
 
 
 def single_step_moves(candidates: StateVocabulary) -> NDArray[np.bool_]:

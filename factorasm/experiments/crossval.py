@@ -11,7 +11,9 @@ executor and writes, under ``out``:
 - ``predictions/VIDEO.csv``: per frame, time and true and predicted state and action labels;
 - ``per_video.csv``: every metric of every test video, with its fold and out-of-vocabulary rate;
 - ``summary.csv``: the paper's table, rows ``assembly`` and ``action``, columns ``Accuracy``,
-  ``Edit Score`` and ``Overlap Score``, each ``mean+/-std`` over videos (population std);
+  ``Edit Score`` and ``Overlap Score``, each ``mean+/-std`` over videos (population std); then
+  ``F1@k (mean over videos)`` (``mean+/-std``) and ``F1@k (pooled over videos)`` (one number:
+  TP, FP and FN summed over the test videos, MS-TCN's convention) for k = 10, 25, 50;
 - ``plots/VIDEO.png`` (true vs predicted segments) and ``plots/confusion.png``.
 """
 
@@ -69,7 +71,7 @@ class CrossvalPlan:
 def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume: bool = False,
                  progress: Progress = lambda message: None, corpus: Corpus | None = None) -> dict[str, dict[str, str]]:
     """Run ``plan`` into ``out`` (module docstring) and return the summary table
-    ``{row: {column: "mean+/-std"}}``. ``corpus``: videos already prepared for this plan's
+    ``{row: {column: value}}`` (``summary.csv``). ``corpus``: videos already prepared for this plan's
     factor and vocabulary (:func:`prepare_corpus`; runs that differ only in fold settings share
     one). Raises :class:`CrossvalError` naming the failed folds (after writing every other
     fold) if any fold raises."""
@@ -82,6 +84,7 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
     progress(f"{out}: {len(groups)} folds, {len(pending)} to run")
     if pending:
         corpus = corpus or prepare_corpus(plan, executor, progress)
+        _check_candidates(out, corpus.candidates, finished=len(pending) < len(groups))
         corpus.candidates.to_json(out / "candidates.json")
         failures = _run_folds(corpus, groups, pending, factor, plan.settings, executor, out, progress)
         if failures:
@@ -90,7 +93,7 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
     results = load_fold_results(out)
     actions = ActionVocabulary(StateVocabulary.from_json(dataset.model, out / "candidates.json"))
     write_outputs(out, results, actions, plan.plots, dataset.frame_rate_hz)
-    return summary_table(results)
+    return summary_table(results, actions)
 
 
 def prepare_corpus(plan: CrossvalPlan, executor: Executor, progress: Progress = lambda message: None) -> Corpus:
@@ -176,6 +179,18 @@ def _claim(out: Path, config: dict[str, object], resume: bool) -> None:
     atomic_write(path, json.dumps(config, indent=1, default=str))
 
 
+def _check_candidates(out: Path, candidates: StateVocabulary, finished: bool) -> None:
+    """Refuse to add folds to a run whose finished folds index other candidates (a run made
+    by a version that ordered or labelled them otherwise): their predictions would be misread."""
+    path = out / "candidates.json"
+    if not finished or not path.exists():
+        return
+    earlier = StateVocabulary.from_json(candidates.model, path)
+    if [s.joints for s in earlier] != [s.joints for s in candidates]:
+        raise CrossvalError(f"{out} holds folds over other candidate states than this run's ({path} differs: made by "
+                            f"another version of factorasm?); choose another --out")
+
+
 def _prepare(dataset: Dataset, plan: CrossvalPlan, factor: Factor, candidates: StateVocabulary,
              executor: Executor, progress: Progress) -> Corpus:
     """Every video's :class:`VideoData`, prepared on the executor."""
@@ -222,9 +237,14 @@ def _fold_task(corpus: Corpus, test_names: Sequence[str], factor: Factor, settin
     return run_fold(tests, training, factor, corpus.candidates, settings, allowed)
 
 
-ABLATION_COLUMNS = ("factor", "decoding", "vocabulary", "assembly Accuracy", "assembly Edit Score",
-                    "assembly Overlap Score", "action Accuracy", "action Edit Score", "action Overlap Score",
-                    "out-of-vocabulary frames")
+ABLATION_METRICS = ("Accuracy", "Edit Score", "Overlap Score")
+"""The paper's summary columns each ablation row reports, for ``assembly`` and for ``action``."""
+ABLATION_F1 = ("F1@50 (mean over videos)", "F1@50 (pooled over videos)")
+"""The F1 columns each ablation row reports after them, for ``assembly`` and for ``action``."""
+ABLATION_COLUMNS = ("factor", "decoding", "vocabulary",
+                    *(f"{row} {metric}" for row in ("assembly", "action") for metric in ABLATION_METRICS),
+                    "out-of-vocabulary frames",
+                    *(f"{row} {metric}" for row in ("assembly", "action") for metric in ABLATION_F1))
 
 
 def run_ablation(plan: CrossvalPlan, out: str | Path, executor: Executor, factors: Sequence[str],
@@ -248,8 +268,10 @@ def run_ablation(plan: CrossvalPlan, out: str | Path, executor: Executor, factor
                 table = run_crossval(cell, folder, executor, resume, progress, corpus)
                 oov = np.mean([r["out_of_vocabulary"] for r in load_fold_results(folder)])
                 rows.append(dict(zip(ABLATION_COLUMNS, [
-                    factor_name, decoding, vocabulary, *table["assembly"].values(), *table["action"].values(),
-                    f"{100 * oov:.1f}%"])))
+                    factor_name, decoding, vocabulary,
+                    *(table[row][metric] for row in ("assembly", "action") for metric in ABLATION_METRICS),
+                    f"{100 * oov:.1f}%",
+                    *(table[row][metric] for row in ("assembly", "action") for metric in ABLATION_F1)])))
     atomic_write(out / "ablation.csv", csv_text([list(ABLATION_COLUMNS)] + [list(r.values()) for r in rows]))
     return rows
 

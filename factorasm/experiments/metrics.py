@@ -9,13 +9,21 @@ Metrics, all in percent (``0 <= score <= 100``):
 
 - :func:`accuracy`: frame-wise accuracy;
 - :func:`edit_score`: segmental edit score and :func:`overlap_score`: segmental overlap
-  score, from C. Lea, A. Reiter, R. Vidal and G. D. Hager, "Segmental spatiotemporal CNNs for
-  fine-grained action segmentation" (cited in this project as Lea et al., ICRA 2016; the paper
-  of that title is ECCV 2016, arXiv:1602.02995). The definitions are restated in each
-  docstring;
+  score, from C. Lea, R. Vidal and G. D. Hager, "Learning convolutional action primitives for
+  fine-grained action recognition", ICRA 2016, pp. 1642-1649: the paper (Jones et al.) cites
+  it for the edit score (its reference ``lea-icra-2016``) and reports the overlap score beside
+  it without a definition; the authors computed both with Lea's LCTM library
+  (``LCTM.metrics.edit_score`` and ``LCTM.metrics.overlap_score``, whose source names this ICRA
+  paper), and :func:`overlap_score` computes what ``LCTM.metrics.overlap_score`` does. The
+  definitions are restated in each docstring;
 - :func:`f1_at_k`: segmental F1 at an IoU threshold, from C. Lea, M. D. Flynn, R. Vidal,
   A. Reiter and G. D. Hager, "Temporal convolutional networks for action segmentation and
-  detection", CVPR 2017;
+  detection", CVPR 2017, for one video; :func:`f1_counts` its true positives, false positives
+  and false negatives; :func:`pooled_f1_at_k` the F1 of those counts summed over many videos,
+  the convention of MS-TCN's evaluation script (Y. Abu Farha and J. Gall, "MS-TCN:
+  Multi-stage temporal convolutional network for action segmentation", CVPR 2019), which most
+  action-segmentation tables since report. The two differ: the mean over videos weighs every
+  video alike, the pooled score weighs every segment alike;
 - :func:`video_report`: all of the above for one video.
 
 :func:`action_labels` turns a frame-wise assembly *state* labelling into a frame-wise *action*
@@ -45,9 +53,12 @@ __all__ = [
     "action_labels",
     "edit_score",
     "f1_at_k",
+    "f1_counts",
+    "f1_from_counts",
     "format_mean_std",
     "mean_std",
     "overlap_score",
+    "pooled_f1_at_k",
     "segment_transitions",
     "segments",
     "video_report",
@@ -303,8 +314,8 @@ def _levenshtein(a: Sequence[int], b: Sequence[int]) -> int:
 
 
 def edit_score(pred: ArrayLike, true: ArrayLike, background: int | None = None) -> float:
-    """Segmental edit score (Lea et al., "Segmental spatiotemporal CNNs for fine-grained
-    action segmentation", 2016, arXiv:1602.02995).
+    """Segmental edit score (Lea, Vidal and Hager, "Learning convolutional action primitives
+    for fine-grained action recognition", ICRA 2016: the paper's reference ``lea-icra-2016``).
 
     With ``P`` and ``G`` the label sequences of the segments of ``pred`` and ``true`` (see
     :func:`segments`), after removing segments labelled ``background``::
@@ -353,8 +364,9 @@ def _overlaps(
 
 
 def overlap_score(pred: ArrayLike, true: ArrayLike, background: int | None = None) -> float:
-    """Segmental overlap score (Lea et al., "Segmental spatiotemporal CNNs for fine-grained
-    action segmentation", 2016, arXiv:1602.02995).
+    """Segmental overlap score (Lea, Vidal and Hager, "Learning convolutional action
+    primitives for fine-grained action recognition", ICRA 2016; as ``LCTM.metrics.overlap_score``
+    computes it, the implementation the paper's authors used).
 
     For true segments ``g_1..g_G`` and predicted segments ``p_1..p_P`` (background segments
     removed from both), with ``IoU(p, g) = |p ∩ g| / |p ∪ g|`` in frames::
@@ -388,22 +400,78 @@ def overlap_score(pred: ArrayLike, true: ArrayLike, background: int | None = Non
     return 100.0 * float(iou.max(axis=0).mean())
 
 
-def f1_at_k(pred: ArrayLike, true: ArrayLike, k: float, background: int | None = None) -> float:
-    """Segmental F1 score at IoU threshold ``k`` percent (Lea et al., CVPR 2017, "Temporal
-    convolutional networks for action segmentation and detection").
+def f1_counts(pred: ArrayLike, true: ArrayLike, k: float, background: int | None = None) -> tuple[int, int, int]:
+    """``(TP, FP, FN)`` of the segmental F1 at IoU threshold ``k`` percent (Lea et al., CVPR 2017).
 
     With ``tau = k / 100`` and background segments removed from both: take the predicted
     segments in frame order; for each, pick the true segment of the same label with the highest
     IoU (ties: the earliest). It is a true positive if that IoU ``>= tau`` and that true segment
     is not yet matched (it then becomes matched); otherwise, including when no true segment
-    has its label, a false positive. ``FN`` is the number of true segments left unmatched. Then
-    ``precision = TP / (TP + FP)``, ``recall = TP / (TP + FN)`` (each 0 when its denominator is
-    0) and::
+    has its label, a false positive. ``FN`` is the number of true segments left unmatched, so
+    ``TP + FP = P`` and ``TP + FN = G`` (the numbers of predicted and true segments). The test
+    ``IoU >= tau`` is exact (rational arithmetic), so ``IoU = 1/10`` passes ``k = 10``.
+
+    Parameters
+    ----------
+    pred, true : array_like of int, shape (T,)
+        Same length: IoU is measured on one timeline.
+    k : float
+        Threshold in percent, ``0 < k <= 100``.
+    background : int, optional
+        Label whose segments are ignored in both.
+
+    Returns
+    -------
+    (int, int, int)
+        ``(TP, FP, FN)``, each ``>= 0``.
+    """
+    p, t = _as_pair(pred, true)
+    kk = _check_k(k)
+    bg = _check_background(background)
+    ps, ts = _without(segments(p), bg), _without(segments(t), bg)
+    tp = 0
+    if ps and ts:
+        inter, union, same = _overlaps(ps, ts)
+        iou = np.where(same, inter / union, -1.0)
+        matched = np.zeros(len(ts), dtype=bool)
+        threshold = Fraction(kk) / 100
+        for i in range(len(ps)):
+            j = int(np.argmax(iou[i]))
+            if not same[i, j] or matched[j]:
+                continue
+            if Fraction(int(inter[i, j]), int(union[i, j])) >= threshold:
+                matched[j] = True
+                tp += 1
+    return tp, len(ps) - tp, len(ts) - tp
+
+
+def f1_from_counts(tp: int, fp: int, fn: int) -> float:
+    """``100 * 2 P R / (P + R)`` with ``P = TP / (TP + FP)`` and ``R = TP / (TP + FN)`` (each 0
+    when its denominator is 0; the F1 is 0 when ``P + R == 0``), and ``100`` when there are no
+    segments at all (``TP = FP = FN = 0``). In ``[0, 100]``; equal to ``100 * 2 TP / (2 TP + FP +
+    FN)``."""
+    for name, value in (("tp", tp), ("fp", fp), ("fn", fn)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < 0:
+            raise ValueError(f"{name}: expected a non-negative integer count, got {value!r}")
+    if tp == fp == fn == 0:
+        return 100.0
+    precision = tp / (tp + fp) if tp + fp else 0.0
+    recall = tp / (tp + fn) if tp + fn else 0.0
+    if precision + recall == 0:
+        return 0.0
+    return 100.0 * 2.0 * precision * recall / (precision + recall)
+
+
+def f1_at_k(pred: ArrayLike, true: ArrayLike, k: float, background: int | None = None) -> float:
+    """Segmental F1 score at IoU threshold ``k`` percent of one video (Lea et al., CVPR 2017,
+    "Temporal convolutional networks for action segmentation and detection").
+
+    With ``(TP, FP, FN)`` the matching of :func:`f1_counts`, ``precision = TP / (TP + FP)``,
+    ``recall = TP / (TP + FN)`` (each 0 when its denominator is 0) and::
 
         F1@k = 100 * 2 * precision * recall / (precision + recall)      (0 if P + R == 0)
 
-    ``100`` when there are neither true nor predicted segments. The test ``IoU >= tau`` is
-    exact (rational arithmetic), so ``IoU = 1/10`` passes ``k = 10``.
+    ``100`` when there are neither true nor predicted segments (:func:`f1_from_counts`).
 
     Parameters
     ----------
@@ -419,31 +487,46 @@ def f1_at_k(pred: ArrayLike, true: ArrayLike, k: float, background: int | None =
     float
         In ``[0, 100]``; non-increasing in ``k``.
     """
-    p, t = _as_pair(pred, true)
-    kk = _check_k(k)
-    bg = _check_background(background)
-    ps, ts = _without(segments(p), bg), _without(segments(t), bg)
-    if not ps and not ts:
-        return 100.0
-    tp = 0
-    if ps and ts:
-        inter, union, same = _overlaps(ps, ts)
-        iou = np.where(same, inter / union, -1.0)
-        matched = np.zeros(len(ts), dtype=bool)
-        threshold = Fraction(kk) / 100
-        for i in range(len(ps)):
-            j = int(np.argmax(iou[i]))
-            if not same[i, j] or matched[j]:
-                continue
-            if Fraction(int(inter[i, j]), int(union[i, j])) >= threshold:
-                matched[j] = True
-                tp += 1
-    fp, fn = len(ps) - tp, len(ts) - tp
-    precision = tp / (tp + fp) if tp + fp else 0.0
-    recall = tp / (tp + fn) if tp + fn else 0.0
-    if precision + recall == 0:
-        return 0.0
-    return 100.0 * 2.0 * precision * recall / (precision + recall)
+    return f1_from_counts(*f1_counts(pred, true, k, background))
+
+
+def pooled_f1_at_k(preds: Sequence[ArrayLike], trues: Sequence[ArrayLike], k: float,
+                   background: int | None = None) -> float:
+    """Segmental F1 at ``k`` percent pooled over videos (MS-TCN's convention, Abu Farha and
+    Gall, CVPR 2019): with ``(TP_v, FP_v, FN_v)`` the :func:`f1_counts` of video ``v``,
+
+        F1@k pooled = f1_from_counts(sum_v TP_v, sum_v FP_v, sum_v FN_v)
+
+    (:func:`f1_from_counts`), which weighs every segment alike, where the mean of
+    :func:`f1_at_k` over videos weighs every video alike.
+
+    Parameters
+    ----------
+    preds, trues : sequence of array_like of int
+        One ``(T_v,)`` prediction and truth per video, ``len(preds) == len(trues) >= 1``.
+    k : float
+        Threshold in percent, ``0 < k <= 100``.
+    background : int, optional
+        Label whose segments are ignored.
+
+    Returns
+    -------
+    float
+        In ``[0, 100]``; equal to :func:`f1_at_k` for one video.
+    """
+    if isinstance(preds, (str, bytes, np.ndarray)) or isinstance(trues, (str, bytes, np.ndarray)):
+        raise ValueError(  # noqa: TRY004 - one except ValueError catches every bad argument (module docstring)
+            "preds, trues: expected sequences (lists) of per-video label arrays, one per video")
+    if len(preds) != len(trues) or not preds:
+        raise ValueError(f"preds, trues: expected one prediction per truth, at least one video; "
+                         f"got {len(preds)} predictions and {len(trues)} truths")
+    totals = np.zeros(3, dtype=np.int64)
+    for v, (pred, true) in enumerate(zip(preds, trues)):
+        try:
+            totals += f1_counts(pred, true, k, background)
+        except ValueError as error:
+            raise ValueError(f"video {v}: {error}") from None
+    return f1_from_counts(*(int(x) for x in totals))
 
 
 def video_report(pred: ArrayLike, true: ArrayLike, background: int | None = None) -> dict[str, float]:

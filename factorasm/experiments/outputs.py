@@ -20,11 +20,18 @@ import numpy as np
 
 from factorasm.assembly import AssemblyState
 from factorasm.experiments.actions import ActionVocabulary
-from factorasm.experiments.metrics import format_mean_std
+from factorasm.experiments.metrics import format_mean_std, pooled_f1_at_k
 from factorasm.experiments.protocol import FoldResult
 
 SUMMARY_COLUMNS = {"Accuracy": "accuracy", "Edit Score": "edit", "Overlap Score": "overlap"}
-"""The paper's table columns and the metric each reports."""
+"""The paper's table columns and the metric each reports (``mean+/-std`` over test videos)."""
+F1_THRESHOLDS = (10, 25, 50)
+MEAN_F1_COLUMNS = {f"F1@{k} (mean over videos)": f"f1@{k}" for k in F1_THRESHOLDS}
+"""Segmental F1 per video (Lea et al., CVPR 2017), ``mean+/-std`` over test videos."""
+POOLED_F1_COLUMNS = {f"F1@{k} (pooled over videos)": k for k in F1_THRESHOLDS}
+"""Segmental F1 of the TP, FP and FN summed over every test video (MS-TCN's convention,
+:func:`~factorasm.experiments.metrics.pooled_f1_at_k`): one number, no spread."""
+ROWS = ("assembly", "action")
 METRICS = ("accuracy", "edit", "overlap", "f1@10", "f1@25", "f1@50")
 
 
@@ -45,17 +52,38 @@ def load_fold_results(out: str | Path) -> list[dict[str, object]]:
     return records
 
 
-def summary_table(records: Sequence[dict[str, object]]) -> dict[str, dict[str, str]]:
-    """``{"assembly" | "action": {column: "mean+/-std"}}`` over the test videos."""
-    return {row: {column: format_mean_std([r["metrics"][row][key] for r in records])
-                  for column, key in SUMMARY_COLUMNS.items()} for row in ("assembly", "action")}
+def summary_table(records: Sequence[dict[str, object]],
+                  actions: ActionVocabulary | None = None) -> dict[str, dict[str, str]]:
+    """``{"assembly" | "action": {column: value}}`` over the test videos: the paper's columns
+    (:data:`SUMMARY_COLUMNS`) and the per-video F1 (:data:`MEAN_F1_COLUMNS`) as ``mean+/-std``,
+    then, given the ``actions`` that derive action labels from the records' state labels, the
+    pooled F1 (:data:`POOLED_F1_COLUMNS`) as one number (``"61.3"``)."""
+    columns = {**SUMMARY_COLUMNS, **MEAN_F1_COLUMNS}
+    table = {row: {column: format_mean_std([r["metrics"][row][key] for r in records])
+                   for column, key in columns.items()} for row in ROWS}
+    if actions is not None:
+        for row, pooled in pooled_f1(records, actions).items():
+            table[row].update({column: f"{pooled[k]:.1f}" for column, k in POOLED_F1_COLUMNS.items()})
+    return table
+
+
+def pooled_f1(records: Sequence[dict[str, object]], actions: ActionVocabulary) -> dict[str, dict[int, float]]:
+    """``{row: {k: F1@k}}`` with the true positives, false positives and false negatives of
+    every test video summed before the F1 (:func:`~factorasm.experiments.metrics.pooled_f1_at_k`),
+    for the state labels (``"assembly"``) and the action labels derived from them (``"action"``),
+    as the per-video metrics take them (no background label)."""
+    labels = {"assembly": [(np.asarray(r["predicted"]), np.asarray(r["truth"])) for r in records]}
+    labels["action"] = [(actions.frame_labels(p), actions.frame_labels(t)) for p, t in labels["assembly"]]
+    return {row: {k: pooled_f1_at_k([p for p, _ in labels[row]], [t for _, t in labels[row]], k)
+                  for k in F1_THRESHOLDS} for row in ROWS}
 
 
 def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: ActionVocabulary, plots: bool,
                   frame_rate_hz: float | None = None) -> None:
     """``summary.csv``, ``per_video.csv``, ``predictions/`` and (``plots``) ``plots/``."""
-    table = summary_table(records)
-    rows = [["name", *SUMMARY_COLUMNS]] + [[row, *table[row].values()] for row in ("assembly", "action")]
+    table = summary_table(records, actions)
+    header = list(table["assembly"])
+    rows = [["name", *header]] + [[row, *(table[row][column] for column in header)] for row in ROWS]
     atomic_write(out / "summary.csv", csv_text(rows))
     header = ["video", "fold", "out_of_vocabulary", "vocabulary_size", "w_obs", "parameters", "seconds"]
     header += [f"{row}_{metric}" for row in ("assembly", "action") for metric in METRICS]

@@ -3,11 +3,17 @@ training videos, decode the held-out one.
 
 Everything a fold learns comes from its training videos only:
 
-- **Vocabulary.** ``"closed"`` (the paper's): the states attested in the training labels, so a
-  test state never seen in training cannot be predicted (its frames are the test video's
-  out-of-vocabulary rate; the authors' code built the vocabulary from all videos, test ones
-  included, which leaks). ``"open"``: every candidate state of the corpus (the model's
-  reachable states), with transitions smoothed over single connect/disconnect steps.
+- **Vocabulary** (:func:`fold_columns`): the fold's columns, indices into the corpus
+  candidates (:mod:`factorasm.experiments.corpus`, whose order and representatives depend on
+  the model alone). ``"closed"`` (the paper's): the states attested in the training labels, in
+  candidate order, so a test state never seen in training cannot be predicted (its frames are
+  the test video's out-of-vocabulary rate; the authors' code built the vocabulary from all
+  videos, test ones included, which leaks). ``"open"``: every candidate (the model's reachable
+  states), the training-attested ones first, then the others, each group in candidate order,
+  with transitions smoothed over single connect/disconnect steps. Column order matters: exact
+  score ties (common: the pairwise factor masks unseen parts for every hypothesis) go to the
+  lowest column in the framewise argmax and the Viterbi backtrack, so ties favour states the
+  training videos show, and nothing about the test videos.
 - **Factor parameters** (the paper's alpha and lambda, or the pose graph's prior volume): the
   parameters the factor's score is linear in (:mod:`factorasm.factors.terms`), by maximum
   framewise conditional likelihood on the training frames against the states the training
@@ -29,10 +35,16 @@ costs a state at most ``C`` nats (``outlier_nats``). The factor's parameters are
 training frames whose true state is within ``C`` of the best at the model file's values
 (a trimmed likelihood: outlier frames would otherwise decide the fit).
 
+**What a fold sees of its test videos: their factor terms, nothing else.** Their labels
+(``truth``) are read only after decoding, for the metrics and the out-of-vocabulary rate.
+Everything fitted (vocabulary, column order, factor parameters, trimmed inlier frames,
+transitions, priors, durations, maximum duration, ``w_obs``) comes from the training videos;
+candidate order and representatives come from the model. So replacing a test video's
+``labels.csv`` leaves its predicted states bit-identical (tested, both vocabularies).
+
 Scores are computed once per video for all candidate states (:class:`VideoData`); a fold
 selects its vocabulary's columns. A state's score does not depend on which other states are
-scored, so this is the same as scoring the fold's vocabulary only: no information flows from the
-test video into training.
+scored, so this is the same as scoring the fold's vocabulary only.
 """
 
 from __future__ import annotations
@@ -56,7 +68,7 @@ from factorasm.segmental.learning import grid_search
 
 Array = NDArray[np.float64]
 VOCABULARIES = ("closed", "open")
-W_OBS_GRID = (0.05, 0.1, 0.2, 0.5, 1.0)
+W_OBS_GRID = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 """Observation weights tried per fold. Framewise-calibrated scores counted once per frame
 overweight the observations of a segment whose frames are far from independent."""
 
@@ -116,7 +128,7 @@ def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: 
     moves between them (used by the open vocabulary)."""
     start = time.perf_counter()
     attested = _attested(training)
-    columns = attested if settings.vocabulary == "closed" else np.arange(len(candidates))
+    columns = fold_columns(len(candidates), attested, settings.vocabulary)
     position = np.full(len(candidates), -1, dtype=np.intp)
     position[columns] = np.arange(len(columns))
     train_labels = [position[v.truth] for v in training]
@@ -220,13 +232,23 @@ def _within(scores: Array, labels: NDArray[np.intp], outlier_nats: float) -> NDA
     return np.flatnonzero(scores[np.arange(len(labels)), labels] >= scores.max(axis=1) - outlier_nats)
 
 
+def fold_columns(num_candidates: int, attested: NDArray[np.intp], vocabulary: str) -> NDArray[np.intp]:
+    """The fold's vocabulary as candidate indices, in the order its columns take (module
+    docstring): ``"closed"``, the ``attested`` (training) candidates ascending; ``"open"``, those
+    and then every other candidate, each group ascending. (S,) with S = ``len(attested)`` or
+    ``num_candidates``; a function of the training labels and the candidate count only."""
+    attested = np.unique(np.asarray(attested, dtype=np.intp))
+    if vocabulary == "closed":
+        return attested
+    rest = np.setdiff1d(np.arange(num_candidates, dtype=np.intp), attested, assume_unique=True)
+    return np.concatenate([attested, rest]).astype(np.intp)
+
+
 def _attested(videos: Sequence[VideoData]) -> NDArray[np.intp]:
-    """Candidate indices attested in the videos' truths, in order of first appearance."""
-    seen: dict[int, None] = {}
-    for video in videos:
-        for state in video.truth:
-            seen.setdefault(int(state), None)
-    return np.array(list(seen), dtype=np.intp)
+    """Candidate indices attested in the videos' truths, ascending."""
+    if not videos:
+        return np.zeros(0, dtype=np.intp)
+    return np.unique(np.concatenate([v.truth for v in videos])).astype(np.intp)
 
 
 def _longest_segment(labels: NDArray[np.intp]) -> int:

@@ -31,6 +31,18 @@ def markdown_table(rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
+F1_NOTE = ("F1@k: segmental F1 at IoU >= k% (Lea et al., CVPR 2017). \"mean over videos\": each test video's "
+           "F1, mean +/- std; \"pooled over videos\": TP, FP and FN summed over all test videos, then one F1 "
+           "(MS-TCN's convention, Abu Farha and Gall, CVPR 2019). Overlap Score: mean over true segments of the "
+           "best same-label IoU (Lea, Vidal and Hager, ICRA 2016).")
+"""What the F1 and overlap columns mean, printed under a table that has them."""
+
+
+def _notes(rows: list[list[str]]) -> str:
+    """:data:`F1_NOTE` when the table has a pooled F1 column."""
+    return f"\n{F1_NOTE}\n" if any("pooled" in cell for cell in rows[0]) else ""
+
+
 def report(out: str | Path) -> str:
     """The summary (and the ablation, where the run has one), each as text and as Markdown,
     with the run's factor, folds and finished videos."""
@@ -41,14 +53,14 @@ def report(out: str | Path) -> str:
         if not ablation.exists():
             raise FactorasmError(f"{out} holds no summary.csv or ablation.csv (is it a crossval --out folder?)")
         rows = read_table(ablation)
-        return f"ablation ({out})\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}\n"
+        return f"ablation ({out})\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}\n{_notes(rows)}"
     config = json.loads((out / "config.json").read_text())
     per_video = read_table(out / "per_video.csv")
     rows = read_table(summary)
     head = (f"{config['factor']} on {config['data']}: {len(per_video) - 1} test videos in {len(config['folds'])} folds, "
             f"{config['settings']['vocabulary']} vocabulary, "
             f"{'semi-Markov decoding' if config['settings']['sequence_model'] else 'framewise argmax'}")
-    text = f"{head}\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}\n"
+    text = f"{head}\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}\n{_notes(rows)}"
     if (out / "ablation.csv").exists():
         ablation = read_table(out / "ablation.csv")
         text += f"\nablation\n\n{text_table(ablation)}\n\nMarkdown:\n\n{markdown_table(ablation)}\n"

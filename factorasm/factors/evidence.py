@@ -17,16 +17,22 @@ which keeps the raw residual from always preferring the state with fewest joints
 "Information Theory, Inference, and Learning Algorithms", 2003, ch. 28).
 
 :func:`rigid_component_evidence` evaluates it in closed form for isotropic Gaussian noise,
-batched over frames. The optimum starts from the coupled weighted Procrustes problem
+batched over frames. For ``X*`` it takes, without iterating, the optimum of the coupled
+weighted Procrustes problem (the chordal cost)
 
     min_R,t  sum_p w^R_p / 2 ||R R_p - R_yp||_F^2 + w^t_p ||R a_p + t - b_p||^2
     => R = closest_rotation(sum_p w^R_p / 2 R_yp R_p^T + w^t_p (b_p - b)(a_p - a)^T),
        t = b - R a (weighted centroids a, b)
 
-(Horn, JOSA A 1987; Umeyama, TPAMI 1991, with a rotational term), then takes Gauss-Newton
-steps on the geodesic residuals, ``d r_p / d delta = -J_l^-1(r_p) Ad(T_p^-1)`` (a perturbation
-``X Exp(delta)`` moves part ``p`` by ``Ad(T_p^-1) delta`` on its right), the Jacobian GTSAM's
-prior factors use too, so that ``H`` is the same matrix.
+(Horn, JOSA A 1987; Umeyama, TPAMI 1991, with a rotational term), and evaluates ``E`` and
+``H`` there with the geodesic residuals and their Jacobians, ``d r_p / d delta =
+-J_l^-1(r_p) Ad(T_p^-1)`` (a perturbation ``X Exp(delta)`` moves part ``p`` by
+``Ad(T_p^-1) delta`` on its right), the Jacobian GTSAM's prior factors use too, so that ``H``
+is the same matrix. The chordal optimum is not the geodesic one, so ``E(X*)`` is a little
+above the minimum and the evidence a little below the exact Laplace value: by at most 2.6e-5
+nats where the hypothesis fits (2 degrees, 1 cm; README "Agreement", tested at 5e-5), but
+by a median 7-20% of the score where it fits badly and rotation residuals are large
+(``tests/test_pose_graph.py``).
 """
 
 from __future__ import annotations
@@ -102,8 +108,8 @@ def rigid_component_evidence(
     ``offsets`` (C, 1, n, 4, 4) ``T_root_p``, ``poses`` (C, T, n, 4, 4), ``observed`` (C, T, n),
     ``info`` (6,) the diagonal information of every part's observation noise.
 
-    The optimum is the Procrustes start: at noise-level residuals it is within about 1e-5 of
-    GTSAM's Levenberg-Marquardt optimum in log-evidence (measured). The Hessian with GTSAM's
+    The optimum is the Procrustes one: at noise-level residuals its log-evidence is within
+    2.6e-5 of the exact optimum's (measured; always below it). The Hessian with GTSAM's
     Jacobians ``J_p = -J_l^-1(r_p) A_p`` (``A_p = Ad(T_p^-1)``) is ``H0 + O(r)`` with
     ``H0 = sum_p A_p^T W_p A_p``, and since ``J_l^-1 = I - ad/2 + O(ad^2)``,
 

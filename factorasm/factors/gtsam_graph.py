@@ -6,8 +6,9 @@ a ``BetweenFactorPose3`` per joined pair with the model's nominal ``T_a_b``. Rig
 between-factors of a spanning tree with a tight noise (``TIGHT_SIGMA``), whose normalisers and
 Hessian terms cancel in the limit, so the evidence tends to the rigid closed form; compliant
 joints are between-factors on every joined pair with their own noise (a spring per pair, a
-model of its own; pairs held by several joints get one). Levenberg-Marquardt starts from the
-closed-form optimum; the score is the Laplace evidence
+model of its own; pairs held by several joints get one). Levenberg-Marquardt starts from a
+given component pose (the factor passes the closed-form optimum; the tests also start it from
+the identity and from a perturbed truth); the score is the Laplace evidence
 
     -n_c log V - E - sum_f 1/2 log|2 pi Sigma_f| + 6 n / 2 log 2 pi - 1/2 log|H|
 
@@ -82,7 +83,9 @@ class GraphBuilder:
     def add(self, component: Component, poses: Array, observed: NDArray[np.bool_],
             covariance: Array | None, start: Array) -> None:
         """Add a component seen in this frame: ``poses`` (n, 4, 4), ``observed`` (n,),
-        ``covariance`` (n, 6, 6) or None, ``start`` (4, 4) the closed-form component pose."""
+        ``covariance`` (n, 6, 6) or None, ``start`` (4, 4) the component pose that
+        Levenberg-Marquardt starts from (any; part ``k`` starts at ``start @ offsets[k]``, so
+        the joints hold at the start)."""
         first = self.variables
         for k in range(component.size):
             self.values.insert(first + k, gtsam.Pose3(start @ component.offsets[k]))
@@ -119,7 +122,11 @@ def component_evidence_over_frames(
     """(T,) log-evidence of one component, one graph per frame in which any part is seen.
 
     ``poses`` (T, n, 4, 4), ``observed`` (T, n), ``covariance`` (T, n, 6, 6) or None,
-    ``starts`` (T, 4, 4) closed-form component poses.
+    ``starts`` (T, 4, 4) the component poses to start from (the factor passes the closed-form
+    ones). Where the hypothesis fits, starts from the identity reached the closed form's
+    optimum in all but 1 of 17,739 chair component-frames measured (that one 178 degrees away,
+    near the cut locus of ``Log``); where it fits badly, different starts can reach different
+    local optima (``tests/test_pose_graph.py``).
     """
     values = np.zeros(poses.shape[0])
     for t in np.flatnonzero(observed.any(axis=1)):

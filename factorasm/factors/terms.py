@@ -76,8 +76,11 @@ class LinearTerms:
         return logsumexp(per_variant, axis=-1) - np.log(self.variants)
 
     def select(self, frames: slice | NDArray[np.intp] = slice(None), states: NDArray[np.intp] | None = None) -> LinearTerms:
-        """The terms of some frames and states (columns ``states`` in that order)."""
+        """The terms of some frames and states (columns ``states`` in that order), padded only
+        to the widest selected state: the arrays, and every sum over them, then depend on the
+        selected states alone, never on the other states they were computed with."""
         columns = slice(None) if states is None else np.asarray(states, dtype=np.intp)
         counts = self.variants if states is None else self.variants[columns]
-        return LinearTerms(self.offset[frames][:, columns], {n: t[frames][:, columns] for n, t in self.terms.items()},
-                           self.symmetry, counts)
+        width = int(counts.max(initial=1))
+        return LinearTerms(self.offset[frames][:, columns, :width],
+                           {n: t[frames][:, columns, :width] for n, t in self.terms.items()}, self.symmetry, counts)

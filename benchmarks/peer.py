@@ -1,5 +1,8 @@
 """A peer implementation to check and time our semi-Markov CRF against: torch-struct.
 
+Only the tests (``tests/test_peer_torch_struct.py``) and the decode benchmark
+(:mod:`benchmarks.decode`) use this bridge, so it lives beside the library, not in it.
+
 torch-struct (A. Rush, "Torch-Struct: Deep Structured Prediction Library", ACL 2020 demos;
 https://github.com/harvardnlp/pytorch-struct) has a ``SemiMarkovCRF`` distribution whose
 ``partition`` is log Z and whose ``argmax`` is the Viterbi segmentation, computed by a
@@ -275,20 +278,22 @@ def _default_memory_limit() -> int:
 
 
 def _measure_in_child(
-    task: str, num_frames: int, num_states: int, max_duration: int, seed: int,
+    task: str, num_frames: int, num_states: int, max_duration: int, seed: int, repeats: int,
     timeout_s: float, memory_limit_bytes: int | None, startup_timeout_s: float,
-) -> float | None:
-    """Wall seconds of one torch-struct call in a fresh interpreter, or None (timeout, failure).
+) -> dict[str, Any] | None:
+    """``{"seconds": [...], "value": v}`` of one torch-struct task in a fresh interpreter, or None
+    (timeout, failure).
 
-    The child builds the problem and the potentials, prints ``ready``, then runs ``task`` once
-    and prints its time; it is killed ``timeout_s`` after ``ready``.
+    The child builds the problem and the potentials, prints ``ready``, runs ``task`` once
+    untimed (warm-up) and then ``repeats`` times, printing one line per call; it is killed when
+    any call takes longer than ``timeout_s``.
     """
-    root = str(Path(__file__).resolve().parents[2])
+    root = str(Path(__file__).resolve().parents[1])  # the checkout holding benchmarks/ and factorasm/
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
     limit = _default_memory_limit() if memory_limit_bytes is None else memory_limit_bytes
-    args = [sys.executable, "-m", "factorasm.experiments.peer", task, str(num_frames), str(num_states),
-            str(max_duration), str(seed), str(int(limit))]
-    child = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    args = [sys.executable, "-m", "benchmarks.peer", task, str(num_frames), str(num_states),
+            str(max_duration), str(seed), str(int(limit)), str(repeats)]
+    child = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=root)
     lines: queue.Queue[str | None] = queue.Queue()
     errors: list[str] = []
 
@@ -307,11 +312,19 @@ def _measure_in_child(
         ready = lines.get(timeout=startup_timeout_s)
         if ready is None or ready.strip() != "ready":
             raise RuntimeError("did not start")
-        result = lines.get(timeout=timeout_s + 1.0)
-        if result is None:
-            raise RuntimeError("died")
-        seconds = float(json.loads(result)["seconds"])
-        return seconds if seconds <= timeout_s else None
+        seconds, value = [], None
+        for _ in range(repeats + 1):  # the warm-up, then the timed calls
+            line = lines.get(timeout=timeout_s + 1.0)
+            if line is None:
+                raise RuntimeError("died")
+            record = json.loads(line)
+            if float(record["seconds"]) > timeout_s:
+                return None
+            if record["warm_up"]:
+                continue
+            seconds.append(float(record["seconds"]))
+            value = float(record["value"])
+        return {"seconds": seconds, "value": value}
     except (queue.Empty, RuntimeError, ValueError, KeyError):
         return None
     finally:
@@ -328,35 +341,44 @@ def _measure_in_child(
 
 def time_torch_struct(
     num_frames: int, num_states: int, max_duration: int, seed: int = 0, timeout_s: float = 60.0,
-    *, memory_limit_bytes: int | None = None, startup_timeout_s: float = 120.0,
+    *, repeats: int = 3, memory_limit_bytes: int | None = None, startup_timeout_s: float = 120.0,
 ) -> dict[str, Any] | None:
-    """Time torch-struct's log-partition and argmax on :func:`peer_problem`, each in a fresh process.
+    """Time torch-struct's log-partition and argmax on :func:`peer_problem`, warm: each task in a
+    fresh process, one untimed warm-up call, then ``repeats`` timed calls.
 
-    Returns ``{"T", "S", "D", "log_partition_s", "argmax_s"}`` (wall seconds of one call each:
-    ``partition`` under ``torch.no_grad()``, ``argmax`` with the backward pass it needs; building
-    the potentials is not timed), or None when either did not finish within ``timeout_s`` or
-    failed (a RuntimeWarning then gives the child's last error line). torch-struct's chart is
-    O(T (K C)^2) and its scan materialises O(T (K C)^3) values at once, so memory can run out
-    before time does: each child's address space is capped at ``memory_limit_bytes`` (default:
-    half the memory available when called; 0: no cap), where it fails cleanly with a
-    RuntimeWarning instead of swapping or OOM-killing other processes.
+    Returns ``{"T", "S", "D", "log_partition_s", "log_partition_median_s", "argmax_s",
+    "argmax_median_s", "log_partition", "argmax_score"}`` (wall seconds: the best and the median
+    call; ``partition`` under ``torch.no_grad()``, ``argmax`` with the backward pass it needs;
+    building the potentials is not timed; the values are torch-struct's log Z and the summed
+    potentials of its argmax path, for checking), or None when any call did not finish within
+    ``timeout_s`` or failed (a RuntimeWarning then gives the child's last error line).
+    torch-struct's chart is O(T (K C)^2) and its scan materialises O(T (K C)^3) values at once,
+    so memory can run out before time does: each child's address space is capped at
+    ``memory_limit_bytes`` (default: half the memory available when called; 0: no cap), where
+    it fails cleanly with a RuntimeWarning instead of swapping or OOM-killing other processes.
     """
-    times = {}
-    for task in ("log_partition", "argmax"):
-        seconds = _measure_in_child(task, num_frames, num_states, max_duration, seed, timeout_s,
-                                    memory_limit_bytes, startup_timeout_s)
-        if seconds is None:
+    result: dict[str, Any] = {"T": num_frames, "S": num_states, "D": max_duration}
+    for task, value_name in (("log_partition", "log_partition"), ("argmax", "argmax_score")):
+        measured = _measure_in_child(task, num_frames, num_states, max_duration, seed, repeats, timeout_s,
+                                     memory_limit_bytes, startup_timeout_s)
+        if measured is None:
             return None
-        times[f"{task}_s"] = seconds
-    return {"T": num_frames, "S": num_states, "D": max_duration, **times}
+        runs = sorted(measured["seconds"])
+        result[f"{task}_s"] = runs[0]
+        result[f"{task}_median_s"] = float(np.median(runs))
+        result[value_name] = measured["value"]
+    return result
 
 
 def _child(argv: Sequence[str]) -> None:
-    """``python -m factorasm.experiments.peer TASK T S D SEED LIMIT``: one timed call (see above).
+    """``python -m benchmarks.peer TASK T S D SEED LIMIT REPEATS``: a warm-up call of TASK, then
+    REPEATS timed ones, one JSON line each (see above).
 
     ``LIMIT`` caps the address space in bytes (0: no cap), set before torch is imported.
     """
-    task, num_frames, num_states, max_duration, seed, limit = argv[0], *map(int, argv[1:6])
+    task, num_frames, num_states, max_duration, seed, limit, repeats = argv[0], *map(int, argv[1:7])
+    if task not in ("log_partition", "argmax"):
+        raise SystemExit(f"unknown task {task!r}")
     if limit > 0:
         try:
             import resource
@@ -368,18 +390,19 @@ def _child(argv: Sequence[str]) -> None:
 
     crf, scores = peer_problem(num_frames, num_states, max_duration, seed)
     potentials = torch_struct_potentials(crf, scores)
-    distribution = _distribution(potentials)
     print("ready", flush=True)
-    start = time.perf_counter()
-    if task == "log_partition":
-        with torch.no_grad():
-            value = float(distribution.partition[0])
-    elif task == "argmax":
-        value = float(distribution.argmax.detach().sum())
-    else:
-        raise SystemExit(f"unknown task {task!r}")
-    seconds = time.perf_counter() - start
-    print(json.dumps({"seconds": seconds, "value": value}), flush=True)
+    for call in range(repeats + 1):
+        distribution = _distribution(potentials)  # a fresh distribution: nothing memoised between calls
+        start = time.perf_counter()
+        if task == "log_partition":
+            with torch.no_grad():
+                value = float(distribution.partition[0])
+            seconds = time.perf_counter() - start
+        else:
+            parts = distribution.argmax.detach()
+            seconds = time.perf_counter() - start
+            value = float(potentials[parts.bool()].sum())  # the path's score (untimed)
+        print(json.dumps({"seconds": seconds, "value": value, "warm_up": call == 0}), flush=True)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,75 @@
+"""Calibrating the twin: the choice rule, disjoint seeds, resumable runs, and the defaults."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from factorasm.cli import main
+from factorasm.data.synthetic import TwinConfig
+from factorasm.experiments.calibration import (
+    CALIBRATION_SEEDS,
+    DEFAULT_GRID,
+    PAPER_ASSEMBLY,
+    REPORTED_SEEDS,
+    CalibrationError,
+    calibrate,
+    choose,
+    grid_points,
+    point_loss,
+)
+from factorasm.experiments.executors import make_executor
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORDED = ROOT / "benchmarks" / "results" / "calibration_ikea_chair"
+
+
+def test_the_point_nearest_the_paper_in_its_own_spread_is_chosen_over_seeds():
+    paper = {m: mean for m, (mean, _) in PAPER_ASSEMBLY.items()}
+    assert point_loss(paper) == 0.0
+    assert point_loss({**paper, "edit": paper["edit"] + 9.0}) == pytest.approx(1.0)
+    rows = [
+        {"knob": "1", "seed": "100", "accuracy": "69", "edit": "94", "overlap": "80"},   # overlap 2 std off
+        {"knob": "1", "seed": "101", "accuracy": "69", "edit": "94", "overlap": "80"},
+        {"knob": "2", "seed": "100", "accuracy": "49", "edit": "94", "overlap": "51.8"},  # 1.5 std off on one seed
+        {"knob": "2", "seed": "101", "accuracy": "89", "edit": "94", "overlap": "51.8"},  # ... and on the other
+    ]
+    chosen = choose(rows, ["knob"])
+    assert chosen["knobs"] == {"knob": 2.0} and chosen["seeds"] == [100, 101] and chosen["loss"] == 0.0
+    with pytest.raises(CalibrationError, match="no finished runs"):
+        choose([], ["knob"])
+
+
+def test_calibration_refuses_the_seeds_the_tables_report(tmp_path):
+    assert not set(CALIBRATION_SEEDS) & set(REPORTED_SEEDS)
+    with make_executor("local", 1) as executor, pytest.raises(CalibrationError, match=r"seeds \[3\] are seeds the tables report"):
+        calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path, executor, seeds=(3, 100))
+    assert main(["calibrate", "ikea-chair", "--out", str(tmp_path), "--grid", "dropuot=0.1,0.2"]) == 2
+
+
+def test_a_small_calibration_writes_every_run_and_resumes_without_rerunning(tmp_path):
+    grid = {"mate_fraction": (0.5, 0.9)}
+    messages = []
+    with make_executor("local", 1) as executor:
+        chosen = calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path / "cal", executor, grid, seeds=(100,),
+                           base=TwinConfig(participants=1), cache=tmp_path / "cache", progress=messages.append)
+        lines = (tmp_path / "cal" / "grid.csv").read_text().splitlines()
+        assert lines[0] == "mate_fraction,seed,accuracy,edit,overlap" and len(lines) == 3
+        assert json.loads((tmp_path / "cal" / "chosen.json").read_text())["knobs"] == chosen["knobs"]
+        runs = len([m for m in messages if m.startswith("grid point")])
+        again = calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path / "cal", executor, grid, seeds=(100,),
+                          base=TwinConfig(participants=1), cache=tmp_path / "cache", progress=messages.append)
+    assert runs == 2 and len([m for m in messages if m.startswith("grid point")]) == 2 and again == chosen
+
+
+def test_the_twins_defaults_are_the_recorded_calibrations_choice():
+    """``benchmarks/results/calibration_ikea_chair/`` holds the output of ``factorasm
+    calibrate ikea-chair`` (every grid run and the choice); the defaults must be that choice."""
+    chosen = json.loads((RECORDED / "chosen.json").read_text())
+    defaults = TwinConfig()
+    assert {name: getattr(defaults, name) for name in chosen["knobs"]} == chosen["knobs"]
+    assert set(chosen["seeds"]) == set(CALIBRATION_SEEDS)
+    lines = (RECORDED / "grid.csv").read_text().splitlines()
+    assert len(lines) - 1 == len(CALIBRATION_SEEDS) * len(grid_points(DEFAULT_GRID))

@@ -1,0 +1,102 @@
+"""The twins' shared pieces: rigid group motion, the marker camera's occlusion, noise and flips."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from factorasm.data.synthetic.motion import Choreography, min_jerk
+from factorasm.data.synthetic.sensors import (
+    MarkerCamera,
+    MarkerLayout,
+    MarkerNoise,
+    detect_markers,
+    occluded_by_boxes,
+    persistent_bernoulli,
+)
+from factorasm.geometry.lie import inverse, se3_exp
+
+
+def _pose(translation, rotation=(0.0, 0.0, 0.0)):
+    return se3_exp([*rotation, 0.0, 0.0, 0.0]) @ np.block([[np.eye(3), np.asarray(translation, float)[:, None]],
+                                                           [np.zeros((1, 3)), np.ones((1, 1))]])
+
+
+def test_a_group_moves_rigidly_its_pivot_on_a_straight_line_at_bounded_speed():
+    initial = np.stack([_pose([0.0, 0.0, 0.0]), _pose([0.3, 0.0, 0.0]), _pose([2.0, 0.0, 0.0])])
+    chore = Choreography(initial)
+    transform = _pose([0.5, 0.8, 0.1], rotation=(0.0, 0.0, 2.5))
+    seconds = chore.travel_time((0, 1), transform, max_speed=0.6, minimum=1.0)
+    chore.move((0, 1), 1.0, 1.0 + seconds, transform)
+    times = np.linspace(0.0, 2.0 + seconds, 400)
+    poses = chore.poses(times)
+    relative = inverse(poses[:, 0]) @ poses[:, 1]
+    np.testing.assert_allclose(relative, np.broadcast_to(inverse(initial[0]) @ initial[1], relative.shape), atol=1e-12)
+    np.testing.assert_allclose(poses[:, 2], np.broadcast_to(initial[2], poses[:, 2].shape))  # not in the group
+    pivot = (poses[:, 0, :3, 3] + poses[:, 1, :3, 3]) / 2
+    direction = pivot[-1] - pivot[0]
+    off_line = np.cross(pivot - pivot[0], direction / np.linalg.norm(direction))
+    assert np.abs(off_line).max() < 1e-9
+    speed = np.linalg.norm(np.diff(poses[:, :2, :3, 3], axis=0), axis=-1) / np.diff(times)[:, None]
+    assert speed.max() <= 0.6 * 1.01
+    np.testing.assert_allclose(poses[-1, :2], transform @ initial[:2])
+    assert min_jerk(np.array([0.0, 0.5, 1.0])).tolist() == [0.0, 0.5, 1.0]
+    with pytest.raises(ValueError, match="still moving"):
+        chore.move((1,), 1.5, 3.0, transform)
+
+
+def test_hand_occlusion_has_its_stationary_rate_and_persistence():
+    active = np.ones((20_000, 4), dtype=bool)
+    active[:, 3] = False
+    hidden = persistent_bernoulli(active, 0.5, 0.6, np.random.default_rng(0))
+    assert hidden[:, :3].mean() == pytest.approx(0.5, abs=0.02)
+    assert not hidden[:, 3].any()
+    x = hidden[:, 0].astype(float) - hidden[:, 0].mean()
+    assert (x[1:] * x[:-1]).mean() / x.var() == pytest.approx(0.6, abs=0.03)
+
+
+def _layout(num_parts):
+    boxes = np.tile([[-0.1, -0.1, -0.1], [0.1, 0.1, 0.1]], (num_parts, 1, 1))
+    return MarkerLayout(np.arange(num_parts), np.tile(np.eye(4), (num_parts, 1, 1)), np.arange(num_parts), boxes)
+
+
+def test_a_box_on_the_line_of_sight_hides_a_marker_and_its_own_box_does_not():
+    layout = _layout(2)
+    camera = np.zeros((2, 3))
+    markers = np.array([[[0.0, 0.0, 2.0], [0.0, 0.0, 1.0]], [[0.0, 0.0, 2.0], [0.0, 0.0, 1.0]]])
+    parts = np.stack([np.stack([_pose([0.0, 0.0, 2.0]), _pose([0.0, 0.0, 1.0])]),
+                      np.stack([_pose([0.0, 0.0, 2.0]), _pose([0.5, 0.0, 1.0])])])
+    hidden = occluded_by_boxes(camera, markers, parts, layout)
+    assert hidden.tolist() == [[True, False], [False, False]]
+
+
+def _frontal_marker(distance, tilt_deg, frames):
+    part = np.tile(_pose([0.0, 0.0, distance]) @ se3_exp([0.0, np.pi + np.radians(tilt_deg), 0.0, 0.0, 0.0, 0.0]),
+                   (frames, 1, 1, 1))
+    return part
+
+
+def test_noise_along_the_ray_grows_with_the_square_of_range():
+    camera, layout = MarkerCamera(), MarkerLayout(np.array([0]), np.eye(4)[None], np.array([0]), np.zeros((1, 2, 3)))
+    noise = MarkerNoise(noise_correlation=0.0, flip_rate=0.0, dropout=0.0)
+    spread = {}
+    for distance in (1.0, 2.0):
+        part = _frontal_marker(distance, 5.0, 4000)
+        seen, measured = detect_markers(part, np.tile(np.eye(4), (4000, 1, 1)), np.zeros((4000, 1), bool), layout,
+                                        camera, noise, np.zeros((4000, 1), bool), np.random.default_rng(1))
+        assert seen.all()
+        spread[distance] = measured[:, 0, 2, 3].std()
+    assert spread[2.0] / spread[1.0] == pytest.approx(4.0, rel=0.1)
+
+
+def test_a_flip_mirrors_the_normal_about_the_line_of_sight():
+    camera, layout = MarkerCamera(), MarkerLayout(np.array([0]), np.eye(4)[None], np.array([0]), np.zeros((1, 2, 3)))
+    noise = MarkerNoise(marker_noise_px=1e-9, flip_rate=1.0 - 1e-9, dropout=0.0)
+    part = _frontal_marker(1.5, 4.0, 500)
+    _, measured = detect_markers(part, np.tile(np.eye(4), (500, 1, 1)), np.zeros((500, 1), bool), layout,
+                                 camera, noise, np.zeros((500, 1), bool), np.random.default_rng(2))
+    normal, towards = part[0, 0, :3, 2], -part[0, 0, :3, 3] / np.linalg.norm(part[0, 0, :3, 3])
+    mirrored = 2 * (normal @ towards) * towards - normal
+    flipped = np.linalg.norm(measured[:, 0, :3, 2] - mirrored, axis=1) < 1e-6
+    kept = np.linalg.norm(measured[:, 0, :3, 2] - normal, axis=1) < 1e-6
+    assert (flipped | kept).all() and 0.8 < flipped.mean() < 1.0  # exp(-(4/15)^2) = 0.93
