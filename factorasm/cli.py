@@ -142,6 +142,11 @@ def _calibrate(args: argparse.Namespace) -> int:
             grid[name] = tuple(float(v) for v in values.split(",") if v.strip())
         except ValueError:
             raise FactorasmError(f"--grid takes NAME=V1,V2,..., got {text!r}") from None
+        if not grid[name]:
+            raise FactorasmError(f"--grid {name}= lists no values; give NAME=V1,V2,...")
+    factors = list(load_model(args.model).factor_specs)
+    if args.factor not in factors:
+        raise FactorasmError(f"--factor {args.factor!r} is not a factor of {args.model}; factors: {', '.join(factors)}")
     try:
         base = TwinConfig.with_knobs(dict(_knob(text) for text in args.knob))
     except ValueError as error:
@@ -165,6 +170,7 @@ def _knob(text: str) -> tuple[str, str]:
 
 def _crossval(args: argparse.Namespace) -> int:
     from factorasm.data.synthetic import TwinConfig, cached_twin
+    from factorasm.experiments.calibration import CALIBRATION_SEEDS
     from factorasm.experiments.crossval import CrossvalPlan, run_ablation, run_crossval
     from factorasm.experiments.executors import make_executor
     from factorasm.experiments.protocol import FoldSettings
@@ -179,6 +185,8 @@ def _crossval(args: argparse.Namespace) -> int:
     if not factors:
         raise FactorasmError(f"model file {args.model} declares no [factors.NAME] table to score with")
     factor = args.factor or factors[0]
+    if factor not in factors:
+        raise FactorasmError(f"--factor {factor!r} is not a factor of {args.model}; factors: {', '.join(factors)}")
     if args.seeds and args.data is not None:
         raise FactorasmError("--seeds draws synthetic twins; it cannot apply to --data")
     if args.data is None:
@@ -191,6 +199,9 @@ def _crossval(args: argparse.Namespace) -> int:
     settings = FoldSettings(vocabulary=args.vocabulary, sequence_model=not args.framewise,
                             outlier_nats=args.outlier_nats)
     seeds = args.seeds or (args.seed,)
+    if args.data is None and set(seeds) & set(CALIBRATION_SEEDS):
+        progress(f"note: seeds {sorted(set(seeds) & set(CALIBRATION_SEEDS))} are the twin's calibration seeds; "
+                 "figures on them are not held out")
     cells: dict[str, dict[int, Path]] = {}
     start = time.perf_counter()
     with make_executor(args.executor, args.workers, args.scheduler) as executor:
@@ -328,6 +339,14 @@ def _shapes(text: str) -> tuple[tuple[int, int, int], ...]:
     return shapes
 
 
+def _seeds(text: str) -> tuple[int, ...]:
+    """'0,1,2' -> (0, 1, 2): distinct seeds >= 0."""
+    seeds = _sizes(text)
+    if any(seed < 0 for seed in seeds) or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct comma-separated seeds >= 0, got {text!r}")
+    return seeds
+
+
 def _sizes(text: str) -> tuple[int, ...]:
     """'25,50,100' -> (25, 50, 100); '' -> ()."""
     try:
@@ -382,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("dataset", choices=["ikea-chair"], help="which twin")
     calibrate.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file (default %(default)s)")
     calibrate.add_argument("--out", type=Path, default=Path("runs") / "calibration", help="results folder (default %(default)s)")
-    calibrate.add_argument("--seeds", type=_sizes, default=(100, 101),
+    calibrate.add_argument("--seeds", type=_seeds, default=(100, 101),
                            help="calibration seeds, comma-separated, disjoint from the reported 0-4 (default 100,101)")
     calibrate.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2",
                            help="values of one knob to try (repeatable; replaces the default grid of "
@@ -415,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     crossval.add_argument("--resume", action="store_true", help="finish a run in --out, keeping its finished folds")
     crossval.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     crossval.add_argument("--seed", type=int, default=0, help="seed of the synthetic twin (default %(default)s)")
-    crossval.add_argument("--seeds", type=_sizes, default=(),
+    crossval.add_argument("--seeds", type=_seeds, default=(),
                           help="several twin seeds, comma-separated (e.g. 0,1,2,3,4): one run each in OUT/seed_N, "
                                "and OUT/seeds.csv with the spread over videos and over seeds")
     crossval.add_argument("--knob", action="append", default=[], metavar="NAME=VALUE",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -62,14 +63,23 @@ def test_a_small_calibration_writes_every_run_and_resumes_without_rerunning(tmp_
         again = calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path / "cal", executor, grid, seeds=(100,),
                           base=TwinConfig(participants=1), cache=tmp_path / "cache", progress=messages.append)
     assert runs == 2 and len([m for m in messages if m.startswith("grid point")]) == 2 and again == chosen
+    with make_executor("local", 1) as executor, pytest.raises(CalibrationError, match="differs in: base"):
+        calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path / "cal", executor, grid, seeds=(100,),
+                  base=TwinConfig(participants=1, marker_noise_px=2.0), cache=tmp_path / "cache")
 
 
 def test_the_twins_defaults_are_the_recorded_calibrations_choice():
     """``benchmarks/results/calibration_ikea_chair/`` holds the output of ``factorasm
     calibrate ikea-chair`` (every grid run and the choice); the defaults must be that choice."""
-    chosen = json.loads((RECORDED / "chosen.json").read_text())
     defaults = TwinConfig()
-    assert {name: getattr(defaults, name) for name in chosen["knobs"]} == chosen["knobs"]
-    assert set(chosen["seeds"]) == set(CALIBRATION_SEEDS)
-    lines = (RECORDED / "grid.csv").read_text().splitlines()
-    assert len(lines) - 1 == len(CALIBRATION_SEEDS) * len(grid_points(DEFAULT_GRID))
+    for folder in (RECORDED / "round1", RECORDED):
+        chosen = json.loads((folder / "chosen.json").read_text())
+        with (folder / "grid.csv").open(newline="") as handle:
+            rows = list(csv.DictReader(handle))
+        assert choose(rows, list(chosen["knobs"]))["knobs"] == chosen["knobs"]  # the rule picks it
+        assert set(chosen["seeds"]) == set(CALIBRATION_SEEDS)
+        later = {} if folder == RECORDED else json.loads((RECORDED / "chosen.json").read_text())["knobs"]
+        assert {n: getattr(defaults, n) for n in chosen["knobs"] if n not in later} == \
+            {n: v for n, v in chosen["knobs"].items() if n not in later}
+    assert len(rows) == len(CALIBRATION_SEEDS) * len(grid_points(DEFAULT_GRID))
+    assert {n: getattr(defaults, n) for n in DEFAULT_GRID} == chosen["knobs"]

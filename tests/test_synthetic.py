@@ -82,7 +82,7 @@ def test_durations_follow_the_stated_medians():
 def test_fused_poses_of_the_twin_identify_its_physical_states(chair, tmp_path):
     """End to end: detections -> fused part poses -> the pose-graph score puts the physically
     holding state on top (ties included) in nearly every frame, through hand occlusion,
-    calibration errors, joint slack, correlated noise and pose flips. Against the labelled
+    calibration errors, joint slack and correlated noise. Against the labelled
     state it does worse: the parts mate before the annotated end of each action."""
     twin = twin_videos(seed=4, config=SMALL)
     root = write_dataset(tmp_path / "twin", "t", CHAIR_MODEL, 2.0, twin["cameras"], twin["bundles"], twin["videos"])
@@ -106,7 +106,8 @@ def test_fused_poses_of_the_twin_identify_its_physical_states(chair, tmp_path):
 
 def test_default_builds_follow_the_manuals_step_order(chair):
     """With no swaps every video is the manual's steps in order (not sorted by part name);
-    with the default swap rate, any video that differs does so by swapping adjacent steps."""
+    with the default swap rate, any video that differs does so by swaps of neighbouring steps
+    (a step moves at most two places: two swaps can meet)."""
     manual = manual_steps([parse_paper_label(t) for t in FINISHED_CHAIR])
     assert manual[0].parts == ("left_side", "front_beam") or set(manual[0].parts) == {"left_side", "front_beam"}
     assert [tuple(sorted(j.parts)) for j in manual][:2] == [("front_beam", "left_side"), ("back_beam", "left_side")]
@@ -163,8 +164,9 @@ def test_the_twin_gives_no_boundary_away_and_no_fused_part_jumps(tmp_path, capsy
     assert json.loads(capsys.readouterr().out) == report.as_dict()
 
 
-def test_larger_markers_are_seen_more_and_measured_better():
-    """``marker_length_m`` acts: detections need enough pixels, and noise falls with size."""
+def test_larger_markers_are_seen_more():
+    """``marker_length_m`` acts: detections need enough pixels (its effect on noise is tested
+    in test_twin_sensors)."""
     counts = {}
     for length in (0.05, 0.12):
         twin = twin_videos(seed=8, config=TwinConfig(participants=1, marker_length_m=length))

@@ -17,6 +17,13 @@ from factorasm.data.synthetic.sensors import (
 from factorasm.geometry.lie import inverse, se3_exp
 
 
+def _noise(**settings) -> MarkerNoise:
+    """The sensor's settings with the twin's defaults, some replaced."""
+    defaults = {"marker_length_m": 0.08, "marker_noise_px": 0.3, "noise_correlation": 0.7, "flip_rate": 0.05,
+                "dropout": 0.15, "hand_occlusion": 0.25, "occlusion_persistence": 0.6}
+    return MarkerNoise(**{**defaults, **settings})
+
+
 def _pose(translation, rotation=(0.0, 0.0, 0.0)):
     return se3_exp([*rotation, 0.0, 0.0, 0.0]) @ np.block([[np.eye(3), np.asarray(translation, float)[:, None]],
                                                            [np.zeros((1, 3)), np.ones((1, 1))]])
@@ -76,22 +83,23 @@ def _frontal_marker(distance, tilt_deg, frames):
     return part
 
 
-def test_noise_along_the_ray_grows_with_the_square_of_range():
+def test_noise_along_the_ray_grows_with_the_square_of_range_and_falls_with_marker_size():
     camera, layout = MarkerCamera(), MarkerLayout(np.array([0]), np.eye(4)[None], np.array([0]), np.zeros((1, 2, 3)))
-    noise = MarkerNoise(noise_correlation=0.0, flip_rate=0.0, dropout=0.0)
     spread = {}
-    for distance in (1.0, 2.0):
+    for distance, length in ((1.0, 0.08), (2.0, 0.08), (1.0, 0.16)):
+        noise = _noise(marker_length_m=length, noise_correlation=0.0, flip_rate=0.0, dropout=0.0)
         part = _frontal_marker(distance, 5.0, 4000)
         seen, measured = detect_markers(part, np.tile(np.eye(4), (4000, 1, 1)), np.zeros((4000, 1), bool), layout,
                                         camera, noise, np.zeros((4000, 1), bool), np.random.default_rng(1))
         assert seen.all()
-        spread[distance] = measured[:, 0, 2, 3].std()
-    assert spread[2.0] / spread[1.0] == pytest.approx(4.0, rel=0.1)
+        spread[distance, length] = measured[:, 0, 2, 3].std()
+    assert spread[2.0, 0.08] / spread[1.0, 0.08] == pytest.approx(4.0, rel=0.1)
+    assert spread[1.0, 0.08] / spread[1.0, 0.16] == pytest.approx(2.0, rel=0.1)
 
 
 def test_a_flip_mirrors_the_normal_about_the_line_of_sight():
     camera, layout = MarkerCamera(), MarkerLayout(np.array([0]), np.eye(4)[None], np.array([0]), np.zeros((1, 2, 3)))
-    noise = MarkerNoise(marker_noise_px=1e-9, flip_rate=1.0 - 1e-9, dropout=0.0)
+    noise = _noise(marker_noise_px=1e-9, flip_rate=1.0 - 1e-9, dropout=0.0)
     part = _frontal_marker(1.5, 4.0, 500)
     _, measured = detect_markers(part, np.tile(np.eye(4), (500, 1, 1)), np.zeros((500, 1), bool), layout,
                                  camera, noise, np.zeros((500, 1), bool), np.random.default_rng(2))

@@ -13,12 +13,14 @@ and the defaults of :class:`~factorasm.data.synthetic.TwinConfig` are the point 
 Calibration seeds and the seeds the README's tables report (``REPORTED_SEEDS``) are disjoint,
 so the tables measure the twin, not the seeds it was tuned on. Every run's figures are written
 to ``OUT/grid.csv`` as it finishes (a crashed calibration resumes where it stopped), the choice
-to ``OUT/chosen.json``.
+to ``OUT/chosen.json``; ``OUT/config.json`` records the settings (base knobs, factor, model
+file digest, simulator digest), and a folder made with other settings is refused.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import itertools
 import json
 import os
@@ -28,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from factorasm.data.synthetic import TwinConfig, cached_twin
+from factorasm.data.synthetic import TwinConfig, cached_twin, config_dict
+from factorasm.data.synthetic.cache import simulator_digest
 from factorasm.errors import FactorasmError
 from factorasm.experiments.crossval import CrossvalPlan, run_crossval
 from factorasm.experiments.executors import Executor
@@ -100,7 +103,8 @@ def calibrate(model: Path, out: Path, executor: Executor, grid: Mapping[str, Seq
         configs = [replace(base, **point) for point in grid_points(grid)]
     except (TypeError, ValueError) as error:
         raise CalibrationError(f"bad grid {dict(grid)}: {error}") from None
-    out.mkdir(parents=True, exist_ok=True)
+    _claim(out, {"base": config_dict(base), "factor": factor, "knobs": knobs,
+                 "model_sha256": hashlib.sha256(model.read_bytes()).hexdigest(), "simulator": simulator_digest()})
     table = out / "grid.csv"
     rows = _read_rows(table)
     done = {(tuple(float(r[k]) for k in knobs), int(r["seed"])) for r in rows}
@@ -121,6 +125,21 @@ def calibrate(model: Path, out: Path, executor: Executor, grid: Mapping[str, Seq
                      {tuple(p.values()) for p in grid_points(grid)} and int(r["seed"]) in seeds], knobs)
     (out / "chosen.json").write_text(json.dumps({**chosen, "factor": factor, "paper": PAPER_ASSEMBLY}, indent=1))
     return chosen
+
+
+def _claim(out: Path, config: dict[str, object]) -> None:
+    """Record what the runs in ``out`` were made with (``out/config.json``), or refuse to mix
+    them with runs made otherwise: a finished row is reused only if every setting matches."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "config.json"
+    if path.exists():
+        recorded = json.loads(path.read_text())
+        differs = sorted(k for k in set(recorded) | set(config) if recorded.get(k) != config.get(k))
+        if differs:
+            raise CalibrationError(f"{out} holds a calibration made with other settings (differs in: "
+                                   f"{', '.join(differs)}); choose another --out")
+        return
+    path.write_text(json.dumps(config, indent=1))
 
 
 def _mean(value: str) -> float:

@@ -24,7 +24,7 @@ def cached_twin(seed: int = 0, config: TwinConfig = TwinConfig(), cache: str | P
     from factorasm import __version__
 
     key = json.dumps({"knobs": config_dict(config), "version": __version__, "model": str(CHAIR_MODEL),
-                      "simulator": _simulator_digest()}, sort_keys=True)
+                      "simulator": simulator_digest()}, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:12]
     root = Path(cache or os.environ.get("FACTORASM_CACHE") or Path.home() / ".cache" / "factorasm")
     target = root / f"ikea_chair_twin-seed{seed}-{digest}"
@@ -40,7 +40,7 @@ def cached_twin(seed: int = 0, config: TwinConfig = TwinConfig(), cache: str | P
     return target
 
 
-def _simulator_digest() -> str:
+def simulator_digest() -> str:
     """A digest of this package's source files: editing the simulator invalidates the cache."""
     digest = hashlib.sha256()
     for path in sorted(Path(__file__).parent.glob("*.py")):

@@ -24,7 +24,8 @@ observation factors it is used to evaluate:
 - **Sensors** (:mod:`~factorasm.data.synthetic.sensors`): six markers per part whose true
   placement differs from the manifest's by a per-video calibration error, a camera extrinsic
   error shared by the whole dataset, field of view and size limits, part-on-part occlusion,
-  hands that hide the parts they handle, range-dependent AR(1) noise and two-fold pose flips.
+  hands that hide the parts they handle, range-dependent AR(1) noise and two-fold pose flips
+  of nearly frontal markers (which the chair's viewing geometry never produces; see the README).
 
 Everything is drawn from one seeded generator, so a seed gives the same dataset bit for bit.
 ``twin_videos`` also returns what only a simulator knows (the physical state-change times and

@@ -51,15 +51,16 @@ class MarkerCamera:
 
 @dataclass(frozen=True)
 class MarkerNoise:
-    """How detections go wrong (see the module docstring)."""
+    """How detections go wrong (see the module docstring). No defaults here: a twin's config
+    (e.g. :class:`~factorasm.data.synthetic.config.TwinConfig`) is the one source of values."""
 
-    marker_length_m: float = 0.08
-    marker_noise_px: float = 0.4
-    noise_correlation: float = 0.7
-    flip_rate: float = 0.05
-    dropout: float = 0.15
-    hand_occlusion: float = 0.7
-    occlusion_persistence: float = 0.6
+    marker_length_m: float
+    marker_noise_px: float
+    noise_correlation: float
+    flip_rate: float
+    dropout: float
+    hand_occlusion: float
+    occlusion_persistence: float
 
 
 @dataclass(frozen=True)
