@@ -146,7 +146,8 @@ def _calibrate(args: argparse.Namespace) -> int:
             raise FactorasmError(f"--grid {name}= lists no values; give NAME=V1,V2,...")
     factors = list(load_model(args.model).factor_specs)
     if args.factor not in factors:
-        raise FactorasmError(f"--factor {args.factor!r} is not a factor of {args.model}; factors: {', '.join(factors)}")
+        raise FactorasmError(f"model file {args.model} declares no factor {args.factor!r}; "
+                             f"it declares: {', '.join(factors)} (add a [factors.{args.factor}] table)")
     try:
         base = TwinConfig.with_knobs(dict(_knob(text) for text in args.knob))
     except ValueError as error:
@@ -186,7 +187,8 @@ def _crossval(args: argparse.Namespace) -> int:
         raise FactorasmError(f"model file {args.model} declares no [factors.NAME] table to score with")
     factor = args.factor or factors[0]
     if factor not in factors:
-        raise FactorasmError(f"--factor {factor!r} is not a factor of {args.model}; factors: {', '.join(factors)}")
+        raise FactorasmError(f"model file {args.model} declares no factor {factor!r}; "
+                             f"it declares: {', '.join(factors)} (add a [factors.{factor}] table)")
     if args.seeds and args.data is not None:
         raise FactorasmError("--seeds draws synthetic twins; it cannot apply to --data")
     if args.data is None:
