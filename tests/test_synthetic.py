@@ -205,3 +205,49 @@ def test_the_cached_twin_is_generated_once_per_configuration(tmp_path):
     other = cached_twin(1, TwinConfig(participants=1, dropout=0.5), tmp_path, messages.append)
     assert other != first and len(messages) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([first.name, other.name])  # no staging left
+
+
+def _estimate_spread(config: TwinConfig, by_camera: bool) -> float:
+    """Median over (frame, part) of the spread of one part's position estimates from its
+    distinct markers seen by the top camera (``by_camera``: the distance between the two
+    cameras' estimates from the same marker instead)."""
+    twin = twin_videos(seed=9, config=config)
+    owner = {m: part for part, markers in twin["bundles"].items() for m in markers}
+    spreads = []
+    for tables, _ in twin["videos"].values():
+        estimates: dict[tuple[float, str], dict[tuple[str, int], np.ndarray]] = {}
+        for camera, table in tables.items():
+            for t, m, pose in zip(table.timestamp, table.marker, table.poses):
+                part = owner[int(m)]
+                world = twin["cameras"][camera] @ pose @ np.linalg.inv(twin["bundles"][part][int(m)])
+                estimates.setdefault((t, part), {})[camera, int(m)] = world[:3, 3]
+        for seen in estimates.values():
+            if by_camera:
+                spreads += [np.linalg.norm(p - seen["bottom", m]) for (c, m), p in seen.items()
+                            if c == "top" and ("bottom", m) in seen]
+            else:
+                points = np.array([p for (c, _), p in seen.items() if c == "top"])
+                if len(points) > 1:
+                    spreads.append(np.linalg.norm(points - points.mean(axis=0), axis=1).max())
+    return float(np.median(spreads))
+
+
+def test_marker_gluing_and_camera_calibration_errors_are_what_makes_estimates_disagree():
+    """With the sensor noise off, a part's estimates from its markers agree exactly unless the
+    markers' true placement differs from the manifest's (per video), and the two cameras agree
+    unless their extrinsics are off (per dataset)."""
+    exact = TwinConfig(participants=1, marker_noise_px=1e-9, flip_rate=0.0, marker_calibration_deg=0.0,
+                       marker_calibration_m=0.0, camera_calibration_deg=0.0, camera_calibration_m=0.0)
+    assert _estimate_spread(exact, by_camera=False) < 1e-6
+    glued = dataclasses.replace(exact, marker_calibration_deg=1.0, marker_calibration_m=0.002)
+    assert 0.002 < _estimate_spread(glued, by_camera=False) < 0.05
+    assert _estimate_spread(glued, by_camera=True) < 1e-6  # the same marker: its gluing error cancels
+    assert _estimate_spread(exact, by_camera=True) < 1e-6
+    rig = dataclasses.replace(exact, camera_calibration_deg=0.3, camera_calibration_m=0.003)
+    assert 0.002 < _estimate_spread(rig, by_camera=True) < 0.05
+
+
+def test_recordings_run_on_for_a_random_time_after_the_last_action():
+    twin = twin_videos(seed=10, config=TwinConfig(participants=3))
+    tails = [twin["physical"][name].times[-1] - max(r.end for r in rows) for name, (_, rows) in twin["videos"].items()]
+    assert min(tails) > 0.0 and np.std(tails) > 0.5
