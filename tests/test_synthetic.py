@@ -22,7 +22,11 @@ from factorasm.data.synthetic import (
     manual_steps,
     twin_videos,
 )
+from factorasm.assembly import load_model
 from factorasm.data.synthetic.audit import audit_dataset
+from factorasm.data.synthetic.chair import SHOW_LIFT_M, _handled_mask, _Stage
+from factorasm.data.synthetic.motion import Choreography
+from factorasm.geometry.lie import inverse, se3_exp
 from factorasm.factors import PoseGraphFactor
 
 SMALL = TwinConfig(participants=1)
@@ -147,6 +151,32 @@ def test_nothing_teleports_and_hands_move_at_hand_speed():
         assert step.max() <= config.hand_speed_m_per_s / config.frame_rate_hz * 1.05 + 1e-9
         idle = ~(events.handled[1:] | events.handled[:-1])
         assert step[idle].max(initial=0.0) < 1e-9
+
+
+def test_a_youtuber_lifts_a_whole_component_rigidly_in_hand_and_puts_it_back():
+    """``show``: the component rises by the stated lift with its parts' relative poses fixed, is
+    in the builder's hands from the first moment to the last (hold included), and comes back
+    to where it was; parts outside it stay put."""
+    model = load_model(CHAIR_MODEL)
+    rest = np.stack([se3_exp([0.0, 0.0, 0.3 * k, 0.4 * k, 0.1, 0.0]) for k in range(len(model.part_names))])
+    stage = _Stage(model, TwinConfig(), np.random.default_rng(0), 1.6, Choreography(rest))
+    component = ("left_side", "front_beam")
+    end = stage.show(component, 1.0)
+    group = stage.index(component)
+    times = np.linspace(0.0, end + 1.0, 2000)
+    poses = stage.choreography.poses(times)
+    relative = inverse(poses[:, group[0]]) @ poses[:, group[1]]
+    np.testing.assert_allclose(relative, np.broadcast_to(inverse(rest[group[0]]) @ rest[group[1]], relative.shape), atol=1e-12)
+    rise = np.linalg.norm(poses[:, list(group)][..., :3, 3] - rest[list(group)][:, :3, 3], axis=-1).max(axis=1)
+    assert rise.max() == pytest.approx(np.linalg.norm(SHOW_LIFT_M), rel=1e-6)
+    np.testing.assert_allclose(poses[-1], rest, atol=1e-12)
+    others = [k for k in range(len(rest)) if k not in group]
+    np.testing.assert_allclose(poses[:, others], np.broadcast_to(rest[others], poses[:, others].shape))
+    held = _handled_mask(stage.handled, times, len(rest))
+    moving = (times >= 1.0) & (times <= end)
+    assert held[moving][:, list(group)].all() and not held[~moving].any() and not held[:, others].any()
+    lifted = rise > 0.2
+    assert 2.0 <= np.ptp(times[lifted]) <= 5.0 + 2 * 1.2  # the 2-5 s hold, plus the ends of the carries
 
 
 def test_the_twin_gives_no_boundary_away_and_no_fused_part_jumps(tmp_path, capsys):

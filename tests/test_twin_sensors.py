@@ -11,9 +11,11 @@ from factorasm.data.synthetic.sensors import (
     MarkerLayout,
     MarkerNoise,
     detect_markers,
+    flip_chance,
     occluded_by_boxes,
     persistent_bernoulli,
 )
+from factorasm.geometry.ambiguity import planar_pose_alternative
 from factorasm.geometry.lie import inverse, se3_exp
 
 
@@ -97,14 +99,34 @@ def test_noise_along_the_ray_grows_with_the_square_of_range_and_falls_with_marke
     assert spread[1.0, 0.08] / spread[1.0, 0.16] == pytest.approx(2.0, rel=0.1)
 
 
-def test_a_flip_mirrors_the_normal_about_the_line_of_sight():
+def test_a_flip_is_the_planar_markers_other_solution_taken_at_the_stated_chance():
+    """The sensor's flip (a turn by twice the viewing angle) is the geometry's reflected second
+    solution (written independently), taken at ``flip_rate exp(-(d / sigma)^2 / 2)``."""
     camera, layout = MarkerCamera(), MarkerLayout(np.array([0]), np.eye(4)[None], np.array([0]), np.zeros((1, 2, 3)))
-    noise = _noise(marker_noise_px=1e-9, flip_rate=1.0 - 1e-9, dropout=0.0)
-    part = _frontal_marker(1.5, 4.0, 500)
-    _, measured = detect_markers(part, np.tile(np.eye(4), (500, 1, 1)), np.zeros((500, 1), bool), layout,
-                                 camera, noise, np.zeros((500, 1), bool), np.random.default_rng(2))
-    normal, towards = part[0, 0, :3, 2], -part[0, 0, :3, 3] / np.linalg.norm(part[0, 0, :3, 3])
-    mirrored = 2 * (normal @ towards) * towards - normal
-    flipped = np.linalg.norm(measured[:, 0, :3, 2] - mirrored, axis=1) < 1e-6
-    kept = np.linalg.norm(measured[:, 0, :3, 2] - normal, axis=1) < 1e-6
-    assert (flipped | kept).all() and 0.8 < flipped.mean() < 1.0  # exp(-(4/15)^2) = 0.93
+    noise = _noise(flip_rate=0.5, dropout=0.0, noise_correlation=0.0)
+    frames, distance, view = 4000, 2.5, 40.0
+    part = _frontal_marker(distance, view, frames)
+    _, measured = detect_markers(part, np.tile(np.eye(4), (frames, 1, 1)), np.zeros((frames, 1), bool), layout,
+                                 camera, noise, np.zeros((frames, 1), bool), np.random.default_rng(2))
+    truth = part[0, 0]
+    second = planar_pose_alternative(truth)
+    normal = measured[:, 0, :3, 2]
+    kept = np.degrees(np.arccos(np.clip(normal @ truth[:3, 2], -1, 1))) < 10.0
+    flipped = np.degrees(np.arccos(np.clip(normal @ second[:3, 2], -1, 1))) < 10.0
+    assert (kept ^ flipped).all()
+    assert np.degrees(np.arccos(truth[:3, 2] @ second[:3, 2])) == pytest.approx(2 * view)
+    cue_px = 0.08**2 * 600 * np.sin(np.radians(view)) / distance**2
+    expected = 0.5 * np.exp(-0.5 * (cue_px / 0.3) ** 2)
+    assert flip_chance(np.array(distance), np.radians(view), camera, noise) == pytest.approx(expected)
+    assert flipped.mean() == pytest.approx(expected, abs=4 * np.sqrt(expected / frames))
+    rotation_gap = np.swapaxes(measured[flipped, 0, :3, :3], 1, 2) @ second[:3, :3]
+    assert np.degrees(np.arccos(np.clip((np.trace(rotation_gap, axis1=1, axis2=2) - 1) / 2, -1, 1))).max() < 10.0
+
+
+def test_small_distant_markers_flip_most():
+    camera, noise = MarkerCamera(), _noise(flip_rate=0.5)
+    chance = {(r, length): flip_chance(np.array(r), np.radians(40.0), camera, _noise(flip_rate=0.5, marker_length_m=length))
+              for r in (1.0, 2.5) for length in (0.05, 0.08)}
+    assert chance[1.0, 0.08] < chance[2.5, 0.08] < 0.5
+    assert chance[2.5, 0.08] < chance[2.5, 0.05]
+    assert flip_chance(np.array(1.0), 0.0, camera, noise) == 0.5  # no perspective cue at all

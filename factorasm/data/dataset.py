@@ -54,6 +54,7 @@ from factorasm.csvtables import read_records
 from factorasm.data.markers import DICTIONARIES, detect_bundle_poses
 from factorasm.data.observations import PoseObservations
 from factorasm.errors import DatasetFormatError, LabelFormatError
+from factorasm.geometry.ambiguity import planar_pose_alternative, resolve_flips
 from factorasm.geometry.fusion import fuse_pose_estimates
 from factorasm.geometry.lie import inverse
 
@@ -125,37 +126,48 @@ class Dataset:
     videos: list[Video] = field(default_factory=list)
     detection: Detection | None = None
 
-    def part_observations(self, video: Video, outlier_m: float | None = 0.05,
-                          outlier_deg: float | None = 15.0) -> tuple[NDArray[np.float64], PoseObservations]:
+    def part_observations(self, video: Video, outlier_m: float | None = 0.05, outlier_deg: float | None = 15.0,
+                          resolve_marker_flips: bool = True) -> tuple[NDArray[np.float64], PoseObservations]:
         """The frame times (T,) of a video (every distinct detection time) and the fused part
         poses there: each detection of a part's marker, in any camera, is one estimate
-        ``T_world_camera T_camera_marker inv(T_part_marker)`` (:mod:`factorasm.geometry.fusion`);
-        estimates more than ``outlier_m`` or ``outlier_deg`` from the frame's medoid estimate
-        of that part are dropped (``None``: keep all)."""
+        ``T_world_camera T_camera_marker inv(T_part_marker)`` (:mod:`factorasm.geometry.fusion`).
+        With ``resolve_marker_flips``, each estimate first takes whichever of the marker's two
+        planar solutions agrees with the part's other estimates, or else with its previous
+        frame (:mod:`factorasm.geometry.ambiguity`). Estimates more than ``outlier_m`` or
+        ``outlier_deg`` from the frame's medoid estimate of that part are then dropped
+        (``None``: keep all)."""
         owner = {marker: part for part, markers in self.bundles.items() for marker in markers}
         parts = list(self.model.part_names)
         times = np.unique(np.concatenate([t.timestamp for t in video.markers.values()] or [np.zeros(0)]))
-        per_part: list[list[tuple[NDArray[np.intp], NDArray[np.float64]]]] = [[] for _ in parts]
+        per_part: list[list[tuple[int, NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]]] = [[] for _ in parts]
         for camera, table in video.markers.items():
             frame = np.searchsorted(times, table.timestamp)
             for marker in np.unique(table.marker):
                 rows = table.marker == marker
                 part = owner[int(marker)]
-                estimate = self.cameras[camera] @ table.poses[rows] @ inverse(self.bundles[part][int(marker)])
-                per_part[parts.index(part)].append((frame[rows], estimate))
+                to_part = inverse(self.bundles[part][int(marker)])
+                estimate = self.cameras[camera] @ table.poses[rows] @ to_part
+                alternative = self.cameras[camera] @ planar_pose_alternative(table.poses[rows]) @ to_part
+                per_part[parts.index(part)].append((int(marker), frame[rows], estimate, alternative))
         poses = np.tile(np.eye(4), (len(times), len(parts), 1, 1))
         observed = np.zeros((len(times), len(parts)), dtype=bool)
         for k, estimates in enumerate(per_part):
             if not estimates:
                 continue
             slots = np.zeros(len(times), dtype=np.intp)
-            width = max(np.bincount(f, minlength=len(times)).max() for f, _ in estimates) * len(estimates)
+            width = max(np.bincount(f, minlength=len(times)).max() for _, f, _, _ in estimates) * len(estimates)
             stacked = np.tile(np.eye(4), (len(times), width, 1, 1))
+            mirrored = stacked.copy()
             valid = np.zeros((len(times), width), dtype=bool)
-            for frames, estimate in estimates:
-                for f, pose in zip(frames, estimate):
-                    stacked[f, slots[f]], valid[f, slots[f]] = pose, True
+            source = np.full((len(times), width), -1, dtype=np.int64)
+            for marker, frames, estimate, alternative in estimates:
+                for f, pose, other in zip(frames, estimate, alternative):
+                    stacked[f, slots[f]], mirrored[f, slots[f]], valid[f, slots[f]] = pose, other, True
+                    source[f, slots[f]] = marker
                     slots[f] += 1
+            if resolve_marker_flips:
+                flipped = resolve_flips(stacked, mirrored, valid, source)
+                stacked[flipped] = mirrored[flipped]
             fused = fuse_pose_estimates(stacked, valid, outlier_m=outlier_m, outlier_deg=outlier_deg)
             poses[:, k], observed[:, k] = fused.poses, fused.observed
         return times, PoseObservations.create(parts, poses, observed)

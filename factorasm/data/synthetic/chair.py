@@ -22,10 +22,11 @@ observation factors it is used to evaluate:
 - **Joints are not nominal:** a mated joint is off by a slack (``joint_slack_*``), tightened
   during fastening to ``slack_residual`` of it.
 - **Sensors** (:mod:`~factorasm.data.synthetic.sensors`): six markers per part whose true
-  placement differs from the manifest's by a per-video calibration error, a camera extrinsic
-  error shared by the whole dataset, field of view and size limits, part-on-part occlusion,
+  placement differs from the manifest's by a per-video calibration error, an extrinsic error
+  of each camera of the head-mounted pair fixed for the whole dataset (their relative pose is
+  what it corrupts: a common error of both would move every part alike), field of view and size limits, part-on-part occlusion,
   hands that hide the parts they handle, range-dependent AR(1) noise and two-fold pose flips
-  of nearly frontal markers (which the chair's viewing geometry never produces; see the README).
+  where weak perspective makes a marker's two planar solutions alike (small, distant markers).
 
 Everything is drawn from one seeded generator, so a seed gives the same dataset bit for bit.
 ``twin_videos`` also returns what only a simulator knows (the physical state-change times and
@@ -71,6 +72,7 @@ WORK_PLACE = np.array([0.0, 0.15, 0.0])
 APPROACH_OFFSET_M = 0.12
 BOX_MARGIN_M = 0.02
 HEAD_SWAY_TIME_S = 5.0
+SHOW_LIFT_M = (0.0, -0.1, 0.23)
 
 
 @dataclass
@@ -181,11 +183,13 @@ class _Stage:
         return self.travel(group, transform, start, minimum=1.5)
 
     def show(self, parts: Sequence[str], start: float) -> float:
-        """Lift a component rigidly 25 cm towards the camera, hold it, put it back."""
+        """Lift a component rigidly 25 cm towards the camera, hold it up for 2-5 s (in the
+        hands all along), put it back; returns the end time."""
         group = self.index(parts)
-        up = _offset([0.0, -0.1, 0.23])
-        held = self.travel(group, up, start, minimum=1.2) + self.rng.uniform(2.0, 5.0)
-        self.handled.append((group, held - 1.0, held))
+        up = _offset(SHOW_LIFT_M)
+        lifted = self.travel(group, up, start, minimum=1.2)
+        held = lifted + self.rng.uniform(2.0, 5.0)
+        self.handled.append((group, lifted, held))
         return self.travel(group, np.linalg.inv(up), held, minimum=1.2)
 
 

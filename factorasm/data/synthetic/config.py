@@ -39,9 +39,11 @@ class TwinConfig:
     - ``head_sway_deg`` 1.5 / ``head_sway_m`` 0.03: a seated builder's head-mounted cameras.
     - ``marker_length_m`` 0.08, ``focal_px`` 600: 8 cm ALVAR tags, a 640x480 camera with a
       56 degree field of view.
-    - ``marker_noise_px`` 0.3 (calibrated), ``noise_correlation`` 0.7, ``flip_rate`` 0.05,
-      ``dropout`` 0.15 (calibrated), ``hand_occlusion`` 0.25 (calibrated),
-      ``occlusion_persistence`` 0.6: see :mod:`factorasm.data.synthetic.sensors`.
+    - ``marker_noise_px`` 0.3 (calibrated), ``noise_correlation`` 0.7, ``dropout`` 0.15
+      (calibrated), ``hand_occlusion`` 0.25 (calibrated), ``occlusion_persistence`` 0.6: see
+      :mod:`factorasm.data.synthetic.sensors`. ``flip_rate`` 0.5: where perspective cannot
+      tell a marker's two planar solutions apart, the detector's pick is a coin toss; the
+      sensor scales it down by the perspective cue (about 4% of the chair twin's detections).
     - Calibrated knobs come from ``factorasm calibrate ikea-chair`` on seeds 100 and 101
       (:mod:`factorasm.experiments.calibration`; its results are in
       ``benchmarks/results/calibration_ikea_chair/``).
@@ -74,7 +76,7 @@ class TwinConfig:
     focal_px: float = 600.0
     marker_noise_px: float = 0.3
     noise_correlation: float = 0.7
-    flip_rate: float = 0.05
+    flip_rate: float = 0.5
     dropout: float = 0.15
     hand_occlusion: float = 0.25
     occlusion_persistence: float = 0.6

@@ -18,10 +18,14 @@ noise is a factor's likelihood. What a detection of a square marker of side ``L`
   (``noise_correlation`` between consecutive frames): tracking filters and slowly changing
   light make real errors persist.
 - **Two-fold ambiguity**: a planar square's pose has a second solution whose normal is the
-  first's mirrored about the line of sight (IPPE: Collins and Bartoli, IJCV 2014; ALVAR and
-  ArUco both flip). It is taken with probability ``flip_rate exp(-(theta / 15 deg)^2)`` for
-  ``theta`` under 20 degrees (beyond, perspective tells the two apart): nearly frontal markers
-  flip most, by ``2 theta``.
+  first's mirrored about the line of sight (Schweighofer and Pinz 2006; IPPE: Collins and
+  Bartoli, IJCV 2014; ALVAR and ArUco both flip). What tells the two apart is perspective: the
+  marker's near and far edges differ in image length by about ``d = L^2 f sin(theta) / r^2``
+  pixels, and the mirrored solution has the opposite difference. When ``d`` is small against
+  the corner noise the two fit the corners alike, so the detector takes the wrong one with
+  probability ``flip_rate exp(-(d / sigma_px)^2 / 2)`` (``flip_rate`` is the chance at full
+  ambiguity, at most 1/2 for a detector that cannot tell them apart). Small, far markers flip
+  most, and an oblique one's flip turns its normal by ``2 theta``.
 """
 
 from __future__ import annotations
@@ -34,8 +38,6 @@ from numpy.typing import NDArray
 from factorasm.geometry.lie import inverse, so3_exp
 
 Array = NDArray[np.float64]
-FLIP_SCALE_DEG = 15.0
-FLIP_MAX_VIEW_DEG = 20.0
 
 
 @dataclass(frozen=True)
@@ -150,6 +152,14 @@ def detect_markers(part_poses: Array, camera_poses: Array, handled: NDArray[np.b
     return seen, _measure(in_camera, distance, towards_camera, cos_view, camera, noise, rng)
 
 
+def flip_chance(distance: Array, view: Array, camera: MarkerCamera, noise: MarkerNoise) -> Array:
+    """Probability of the mirrored solution at range ``distance`` (m) and viewing angle ``view``
+    (rad), any shape: ``flip_rate exp(-(d / sigma_px)^2 / 2)`` with the perspective cue
+    ``d = L^2 f sin(view) / r^2`` pixels (module docstring)."""
+    cue_px = noise.marker_length_m**2 * camera.focal_px * np.sin(view) / distance**2
+    return noise.flip_rate * np.exp(-0.5 * (cue_px / noise.marker_noise_px) ** 2)
+
+
 def _measure(in_camera: Array, distance: Array, towards_camera: Array, cos_view: Array,
              camera: MarkerCamera, noise: MarkerNoise, rng: np.random.Generator) -> Array:
     """(T, M, 4, 4) noisy, sometimes flipped, ``T_camera_marker`` (module docstring)."""
@@ -174,8 +184,7 @@ def _measure(in_camera: Array, distance: Array, towards_camera: Array, cos_view:
     measured[..., :3, 3] += shift
     # The second IPPE solution: the normal mirrored about the line of sight.
     view = np.arccos(np.clip(cos_view, -1.0, 1.0))
-    chance = noise.flip_rate * np.exp(-(np.degrees(view) / FLIP_SCALE_DEG) ** 2) * (np.degrees(view) < FLIP_MAX_VIEW_DEG)
-    flip = rng.random(view.shape) < chance
+    flip = rng.random(view.shape) < flip_chance(distance, view, camera, noise)
     normal = in_camera[..., :3, 2]
     axis = np.cross(normal, towards_camera)
     norm = np.linalg.norm(axis, axis=-1, keepdims=True)
