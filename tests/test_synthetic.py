@@ -11,6 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from factorasm.assembly import load_model
 from factorasm.assembly.labels import actions_from_labels, parse_paper_label, state_sequence
 from factorasm.cli import main
 from factorasm.data.dataset import load_dataset, write_dataset
@@ -22,12 +23,11 @@ from factorasm.data.synthetic import (
     manual_steps,
     twin_videos,
 )
-from factorasm.assembly import load_model
 from factorasm.data.synthetic.audit import audit_dataset
 from factorasm.data.synthetic.chair import SHOW_LIFT_M, _handled_mask, _Stage
 from factorasm.data.synthetic.motion import Choreography
-from factorasm.geometry.lie import inverse, se3_exp
 from factorasm.factors import PoseGraphFactor
+from factorasm.geometry.lie import inverse, se3_exp
 
 SMALL = TwinConfig(participants=1)
 
