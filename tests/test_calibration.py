@@ -10,6 +10,8 @@ import pytest
 
 from factorasm.cli import main
 from factorasm.data.synthetic import TwinConfig
+from factorasm.data.synthetic.cache import simulator_digest
+from factorasm.data.synthetic.config import config_dict
 from factorasm.experiments.calibration import (
     CALIBRATION_SEEDS,
     DEFAULT_GRID,
@@ -72,14 +74,20 @@ def test_the_twins_defaults_are_the_recorded_calibrations_choice():
     """``benchmarks/results/calibration_ikea_chair/`` holds the output of ``factorasm
     calibrate ikea-chair`` (every grid run and the choice); the defaults must be that choice."""
     defaults = TwinConfig()
-    for folder in (RECORDED / "round1", RECORDED):
-        chosen = json.loads((folder / "chosen.json").read_text())
+    rounds = (RECORDED / "round1", RECORDED / "round2", RECORDED)  # oldest first; the last is the current twin's
+    choices = [json.loads((folder / "chosen.json").read_text()) for folder in rounds]
+    for k, (folder, chosen) in enumerate(zip(rounds, choices)):
         with (folder / "grid.csv").open(newline="") as handle:
             rows = list(csv.DictReader(handle))
         assert choose(rows, list(chosen["knobs"]))["knobs"] == chosen["knobs"]  # the rule picks it
         assert set(chosen["seeds"]) == set(CALIBRATION_SEEDS)
-        later = {} if folder == RECORDED else json.loads((RECORDED / "chosen.json").read_text())["knobs"]
+        later = {n for c in choices[k + 1:] for n in c["knobs"]}  # knobs a later round chose again
         assert {n: getattr(defaults, n) for n in chosen["knobs"] if n not in later} == \
             {n: v for n, v in chosen["knobs"].items() if n not in later}
+    recorded = json.loads((RECORDED / "config.json").read_text())
+    assert recorded["simulator"] == simulator_digest(), (
+        "the twin's source changed since the recorded calibration: rerun `factorasm calibrate ikea-chair "
+        "--out benchmarks/results/calibration_ikea_chair` (move the old files to a roundN/ folder first)")
+    assert recorded["base"] == config_dict(defaults)
     assert len(rows) == len(CALIBRATION_SEEDS) * len(grid_points(DEFAULT_GRID))
     assert {n: getattr(defaults, n) for n in DEFAULT_GRID} == chosen["knobs"]
