@@ -174,21 +174,12 @@ def _crossval(args: argparse.Namespace) -> int:
     from factorasm.experiments.calibration import CALIBRATION_SEEDS
     from factorasm.experiments.crossval import CrossvalPlan, run_ablation, run_crossval
     from factorasm.experiments.executors import make_executor
-    from factorasm.experiments.protocol import FoldSettings
     from factorasm.experiments.report import report
     from factorasm.experiments.seeds import write_seed_table
 
-    def progress(message: str) -> None:
-        print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-    model = load_model(args.model)
-    factors = list(model.factor_specs)
-    if not factors:
-        raise FactorasmError(f"model file {args.model} declares no [factors.NAME] table to score with")
-    factor = args.factor or factors[0]
-    if factor not in factors:
-        raise FactorasmError(f"model file {args.model} declares no factor {factor!r}; "
-                             f"it declares: {', '.join(factors)} (add a [factors.{factor}] table)")
+    progress = _progress
+    factor = _first_factor(args.model, args.factor)
+    factors = list(load_model(args.model).factor_specs)
     if args.seeds and args.data is not None:
         raise FactorasmError("--seeds draws synthetic twins; it cannot apply to --data")
     if args.data is None:
@@ -198,8 +189,7 @@ def _crossval(args: argparse.Namespace) -> int:
             raise FactorasmError(str(error)) from None
     elif args.knob:
         raise FactorasmError("--knob sets the synthetic twin's difficulty; it cannot apply to --data")
-    settings = FoldSettings(vocabulary=args.vocabulary, sequence_model=not args.framewise,
-                            outlier_nats=args.outlier_nats)
+    settings = _fold_settings(args)
     seeds = args.seeds or (args.seed,)
     if args.data is None and set(seeds) & set(CALIBRATION_SEEDS):
         progress(f"note: seeds {sorted(set(seeds) & set(CALIBRATION_SEEDS))} are the twin's calibration seeds; "
@@ -229,32 +219,128 @@ def _crossval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fold_settings(args: argparse.Namespace):
+    """The fold settings the crossval, decode and fit options give."""
+    from factorasm.experiments.protocol import W_OBS_GRID, FoldSettings
+
+    try:
+        return FoldSettings(vocabulary=args.vocabulary, sequence_model=not args.framewise, outlier_nats=args.outlier_nats,
+                            w_obs_grid=args.w_obs_grid or W_OBS_GRID, end_states=args.end_states)
+    except ValueError as error:
+        raise FactorasmError(str(error)) from None
+
+
+def _model_text(path: Path) -> str:
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        raise FactorasmError(f"model file {path}: no such file") from None
+
+
+def _first_factor(model_path: Path, factor: str | None) -> str:
+    names = list(load_model(model_path).factor_specs)
+    if not names:
+        raise FactorasmError(f"model file {model_path} declares no [factors.NAME] table to score with")
+    chosen = factor or names[0]
+    if chosen not in names:
+        raise FactorasmError(f"model file {model_path} declares no factor {chosen!r}; "
+                             f"it declares: {', '.join(names)} (add a [factors.{chosen}] table)")
+    return chosen
+
+
+def _progress(message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def _fresh_folder(path: Path, overwrite: bool) -> None:
+    """Refuse an existing output folder unless ``overwrite`` (then it is emptied)."""
+    import shutil
+
+    if path.exists() and any(path.iterdir()):
+        if not overwrite:
+            raise FactorasmError(f"{path} already exists and is not empty; pass --overwrite or choose another --out")
+        shutil.rmtree(path)
+
+
+def _print_metrics(metrics: dict[str, dict[str, float]]) -> None:
+    for row, values in metrics.items():
+        print(f"{row}: accuracy {values['accuracy']:.1f}, edit {values['edit']:.1f}, overlap {values['overlap']:.1f}, "
+              f"F1@50 {values['f1@50']:.1f}")
+
+
 def _decode(args: argparse.Namespace) -> int:
-    from factorasm.experiments.crossval import CrossvalPlan, decode_video
-    from factorasm.experiments.protocol import FoldSettings
+    import dataclasses
+
+    from factorasm.data.dataset import load_dataset
+    from factorasm.experiments.apply import labelled_metrics, select_videos
+    from factorasm.experiments.corpus import frame_states
+    from factorasm.experiments.executors import make_executor
+    from factorasm.experiments.pipeline import fit, predict
+    from factorasm.experiments.predictions import state_name, write_states_table, write_video_predictions
     from factorasm.segmental.segments import labels_to_segments
 
-    model = load_model(args.model)
-    factor = args.factor or next(iter(model.factor_specs), None)
-    if factor is None:
-        raise FactorasmError(f"model file {args.model} declares no [factors.NAME] table to score with")
-    plan = CrossvalPlan(args.model.resolve(), args.data.resolve(), factor,
-                        settings=FoldSettings(vocabulary=args.vocabulary, sequence_model=not args.framewise))
-    result, video, candidates = decode_video(plan, args.video)
-    print(f"{args.video}: {factor}, trained on the other videos ({result.vocabulary_size} states)")
+    factor = _first_factor(args.model, args.factor)
+    dataset = load_dataset(args.data)
+    (video,) = select_videos(dataset, [args.video])
+    others = dataclasses.replace(dataset, videos=[v for v in dataset.videos if v.name != args.video])
+    if args.out is not None:
+        _fresh_folder(args.out, args.overwrite)
+    with make_executor("local", args.workers) as executor:
+        pipeline = fit(others, _model_text(args.model), factor, _fold_settings(args), executor, _progress)
+    times, predicted = predict(pipeline, dataset, video)
+    print(f"{args.video}: {factor}, fitted on the {len(pipeline.trained_on)} other labelled videos "
+          f"({len(pipeline.states)} states)")
     previous = None
-    for state, first, last in labels_to_segments(result.predicted):
-        step = "" if previous is None else f"  <- {candidates[state] - candidates[previous]!r}"
-        print(f"  [{video.times[first]:7.1f}, {video.times[last]:7.1f}] s {state:>3}: "
-              f"{len(candidates[state].joints)} joints{step}")
+    for state, first, last in labels_to_segments(predicted):
+        step = "" if previous is None else f"  <- {pipeline.states[state] - pipeline.states[previous]!r}"
+        print(f"  [{times[first]:7.1f}, {times[last]:7.1f}] s state {state:>3} ({state_name(pipeline.states[state])}){step}")
         previous = state
-    for row, metrics in result.metrics.items():
-        print(f"{row}: accuracy {metrics['accuracy']:.1f}, edit {metrics['edit']:.1f}, overlap {metrics['overlap']:.1f}")
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        rows = ["time,true_state,predicted_state"] + [f"{t!r},{a},{b}" for t, a, b in zip(video.times, result.truth, result.predicted)]
-        args.out.write_text("\n".join(rows) + "\n")
-        print(f"wrote {args.out}")
+    truth = frame_states(dataset, video, times) if video.labelled else None
+    if truth is None:
+        print(f"{args.video} has no labels.csv: no metrics")
+    else:
+        _print_metrics(labelled_metrics(pipeline.states, predicted, truth))
+    if args.out is not None:
+        write_states_table(args.out / "states.csv", pipeline.states)
+        write_video_predictions(args.out / video.name, pipeline.states, times, predicted, truth)
+        print(f"wrote {args.out / 'states.csv'} and {args.out / video.name}/frames.csv, labels.csv")
+    return 0
+
+
+def _fit(args: argparse.Namespace) -> int:
+    from factorasm.data.dataset import load_dataset
+    from factorasm.experiments.executors import make_executor
+    from factorasm.experiments.pipeline import fit, save
+
+    factor = _first_factor(args.model, args.factor)
+    dataset = load_dataset(args.data)
+    if args.out.exists() and not args.overwrite:
+        raise FactorasmError(f"{args.out} already exists; pass --overwrite or choose another --out")
+    with make_executor("local", args.workers) as executor:
+        pipeline = fit(dataset, _model_text(args.model), factor, _fold_settings(args), executor, _progress)
+    save(pipeline, args.out, overwrite=args.overwrite)
+    crf = pipeline.fold.crf
+    weights = "framewise argmax" if crf is None else f"w_obs {crf.w_obs:g}"
+    print(f"fitted {factor} on {len(pipeline.trained_on)} videos: {len(pipeline.states)} states, "
+          f"{', '.join(f'{k} {v:.4g}' for k, v in pipeline.fold.values.items()) or 'no fitted parameters'}, "
+          f"{weights}; wrote {args.out}")
+    return 0
+
+
+def _apply(args: argparse.Namespace) -> int:
+    from factorasm.data.dataset import load_dataset
+    from factorasm.experiments.apply import apply_pipeline
+    from factorasm.experiments.pipeline import load
+
+    pipeline = load(args.pipeline)
+    dataset = load_dataset(args.data)
+    out = args.out or Path("runs") / "apply" / f"{args.pipeline.name}-{dataset.name}"
+    _fresh_folder(out, args.overwrite)
+    metrics = apply_pipeline(pipeline, dataset, out, args.video or None, _progress)
+    for video, rows in metrics.items():
+        print(f"{video}:")
+        _print_metrics(rows)
+    print(f"wrote {out} ({len(metrics)} labelled of {len(args.video or dataset.videos)} videos scored)")
     return 0
 
 
@@ -357,6 +443,31 @@ def _sizes(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from error
 
 
+def _fold_options(parser: argparse.ArgumentParser) -> None:
+    """What a fold fits, shared by crossval, decode and fit."""
+    parser.add_argument("--vocabulary", choices=["closed", "open"], default="closed",
+                        help="closed: states of the training labels (the paper); open: every reachable state")
+    parser.add_argument("--framewise", action="store_true", help="decode by framewise argmax (no sequence model)")
+    parser.add_argument("--outlier-nats", type=float, default=30.0,
+                        help="most a frame can cost a state, in nats (default %(default)s; inf: no floor)")
+    parser.add_argument("--w-obs-grid", type=_weights, default=None,
+                        help="observation weights tried, comma-separated (default: nine from 0.002 to 1, "
+                             "factorasm.experiments.protocol.W_OBS_GRID)")
+    parser.add_argument("--end-states", choices=["any", "counted"], default="any",
+                        help="any: a recording may stop in any state (default); counted: only where training videos ended")
+
+
+def _weights(text: str) -> tuple[float, ...]:
+    """'0.01,0.1,1' -> (0.01, 0.1, 1.0): weights > 0."""
+    try:
+        weights = tuple(float(part) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from error
+    if not weights or any(not w > 0 or w == float("inf") for w in weights):
+        raise argparse.ArgumentTypeError(f"expected comma-separated finite weights > 0, got {text!r}")
+    return weights
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="factorasm", description=__doc__)
@@ -422,11 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     crossval.add_argument("--out", type=Path, default=Path("runs") / "crossval", help="results folder (default %(default)s)")
     crossval.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
     crossval.add_argument("--folds", default="loo", help="'loo' (leave one video out, default) or a number k")
-    crossval.add_argument("--vocabulary", choices=["closed", "open"], default="closed",
-                          help="closed: states of the training labels (the paper); open: every reachable state")
-    crossval.add_argument("--framewise", action="store_true", help="decode by framewise argmax (no sequence model)")
-    crossval.add_argument("--outlier-nats", type=float, default=30.0,
-                          help="most a frame can cost a state, in nats (default %(default)s; inf: no floor)")
+    _fold_options(crossval)
     crossval.add_argument("--ablation", action="store_true",
                           help="run every factor of the model file with and without the sequence model")
     crossval.add_argument("--open", action="store_true", help="with --ablation: the open vocabulary too (slow)")
@@ -445,15 +552,37 @@ def build_parser() -> argparse.ArgumentParser:
                           help="where the twin is cached (default $FACTORASM_CACHE or ~/.cache/factorasm)")
     crossval.set_defaults(run=_crossval)
 
-    decode = commands.add_parser("decode", help="fit on a dataset's other videos and decode one video")
+    decode = commands.add_parser("decode", help="fit on a dataset's other videos and decode one video (labelled or not)")
     decode.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
     decode.add_argument("--data", type=Path, required=True, help="dataset folder")
     decode.add_argument("--video", required=True, help="the video to decode, e.g. p01_efficient")
     decode.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
-    decode.add_argument("--vocabulary", choices=["closed", "open"], default="closed", help="as for crossval")
-    decode.add_argument("--framewise", action="store_true", help="framewise argmax instead of the sequence model")
-    decode.add_argument("--out", type=Path, default=None, help="CSV of per-frame true and predicted states")
+    _fold_options(decode)
+    decode.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s; 1: in process)")
+    decode.add_argument("--out", type=Path, default=None,
+                        help="folder for states.csv and VIDEO/frames.csv, labels.csv (the layout of apply)")
+    decode.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     decode.set_defaults(run=_decode)
+
+    fit = commands.add_parser("fit", help="fit a pipeline on a dataset's labelled videos and save it")
+    fit.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
+    fit.add_argument("--data", type=Path, required=True, help="dataset folder (videos without labels.csv are left out)")
+    fit.add_argument("--out", type=Path, required=True, help="pipeline folder to write")
+    fit.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
+    _fold_options(fit)
+    fit.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s; 1: in process)")
+    fit.add_argument("--overwrite", action="store_true", help="replace an existing pipeline folder")
+    fit.set_defaults(run=_fit)
+
+    apply = commands.add_parser("apply", help="decode a dataset's videos, labelled or not, with a fitted pipeline")
+    apply.add_argument("pipeline", type=Path, help="a folder written by `factorasm fit`")
+    apply.add_argument("--data", type=Path, required=True, help="dataset folder")
+    apply.add_argument("--video", action="append", default=[], help="only this video (repeatable; default: all)")
+    apply.add_argument("--out", type=Path, default=None,
+                       help="results folder (default runs/apply/PIPELINE-DATASET): states.csv, VIDEO/frames.csv, "
+                            "VIDEO/labels.csv, metrics.csv for labelled videos")
+    apply.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    apply.set_defaults(run=_apply)
 
     report = commands.add_parser("report", help="print a crossval run's tables as text and Markdown")
     report.add_argument("out", type=Path, help="a crossval --out folder")

@@ -174,13 +174,14 @@ def test_the_crossval_benchmark_times_each_executor_side_by_side():
 
 
 def test_decode_trains_on_the_other_videos_and_prints_the_segments(twin, tmp_path, capsys):
-    out = tmp_path / "p01.csv"
+    out = tmp_path / "p01"
     assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p01_efficient", "--out", str(out),
-                 "--factor", "pairwise_translation"]) == 0
+                 "--factor", "pairwise_translation", "--workers", "1"]) == 0
     printed = capsys.readouterr().out
-    assert "trained on the other videos" in printed and "assembly: accuracy" in printed and "<- " in printed
-    lines = out.read_text().splitlines()
-    assert lines[0] == "time,true_state,predicted_state" and len(lines) > 50
+    assert "fitted on the 3 other labelled videos" in printed and "assembly: accuracy" in printed and "<- " in printed
+    lines = (out / "p01_efficient" / "frames.csv").read_text().splitlines()
+    assert lines[0] == "time,state,name,true_state,true_name" and len(lines) > 50
+    assert float(lines[1].split(",")[0]) == 0.0
     assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p07_x"]) == 2
     assert "no video 'p07_x'" in capsys.readouterr().err
 

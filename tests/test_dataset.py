@@ -118,8 +118,9 @@ def test_label_errors_name_the_file_line_and_field(written):
             load_dataset(root)
         (root / labels).write_text(original)
     (root / labels).unlink()
-    with pytest.raises(LabelFormatError, match="labels.csv, field '\\(file\\)': no such file"):
-        load_dataset(root)
+    unlabelled = {v.name: v for v in load_dataset(root).videos}  # a video without labels.csv loads unlabelled
+    assert not unlabelled["p01_youtuber"].labelled and unlabelled["p01_youtuber"].labels == []
+    assert unlabelled["p01_efficient"].labelled and unlabelled["p01_efficient"].labels
 
 
 def test_manifest_errors_name_the_key_and_the_choices(written, chair):

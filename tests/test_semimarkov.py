@@ -193,18 +193,18 @@ def test_long_sequences_stay_finite_and_normalised():
 
 def test_fit_counts_segments_not_frames():
     sequences = [np.array([0, 0, 0, 1, 1, 2, 2, 2]), np.array([0, 0, 1, 1, 1, 2])]
-    crf = SemiMarkovCRF.fit(sequences, 3)
+    crf = SemiMarkovCRF.fit(sequences, 3, max_duration=[3, 3, 3], end="counted")
     dense = crf.transitions.to_dense()
     assert dense[0, 1] == 0.0 and dense[1, 2] == 0.0  # log 1: 0 -> 1 -> 2 always
     assert np.isneginf(dense[0, 2]) and np.isneginf(np.diag(dense)).all()
     assert crf.start[0] == 0.0 and np.isneginf(crf.start[1:]).all()
-    assert crf.max_duration.tolist() == [3, 3, 3]
+    assert crf.end[2] == 0.0 and np.isneginf(crf.end[:2]).all()
     # State 0 lasted 3 and 2 frames: histogram (0, 1, 1) + 1 smoothing over d = 1..3.
     np.testing.assert_allclose(np.exp(crf.duration_log_prob[0]), [1 / 5, 2 / 5, 2 / 5])
     # With flat scores only the sequence model speaks: 0 -> 1 -> 2 over 8 frames, durations
     # (3, 2, 3) or (2, 3, 3) (each (2/5)^3) beat (3, 3, 2) ((2/5)^2 * 1/5).
     assert crf.decode(np.zeros((8, 3))).tolist() in ([0, 0, 0, 1, 1, 2, 2, 2], [0, 0, 1, 1, 1, 2, 2, 2])
-    smoothed = SemiMarkovCRF.fit(sequences, 3, transition_smoothing=1.0)
+    smoothed = SemiMarkovCRF.fit(sequences, 3, max_duration=3, transition_smoothing=1.0)
     np.testing.assert_allclose(np.exp(smoothed.transitions.to_dense()[0]), [0, 3 / 4, 1 / 4])
 
 

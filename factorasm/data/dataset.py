@@ -6,7 +6,8 @@
       dataset.json            the manifest (below)
       VIDEO/                  one folder per video, named in the manifest
         markers_CAMERA.csv    one per camera: timestamp,marker,x,y,z,qx,qy,qz,qw
-        labels.csv            start,end,action,object,target,contacts (the paper's format)
+        labels.csv            optional: start,end,action,object,target,contacts (the paper's
+                              format); a video without it is unlabelled (``Video.labelled``)
         imu.csv               optional: timestamp and numeric columns of any name
         images_CAMERA/        optional, where there is no markers_CAMERA.csv: frames named
                               by their timestamp (12.5.png); markers are detected at load time
@@ -26,7 +27,8 @@ poses then come out in the rig's frame, which is all the factors need (they comp
 poses, under a uniform prior on where a free body is). Units are metres and seconds; quaternions are (x, y, z, w), as ALVAR and scipy write them,
 and must have unit norm within 1e-3 (they are then normalised). A marker row is the pose
 ``T_camera_marker`` of one detection; rows are in non-decreasing time. The model path is
-relative to the manifest unless absolute. Every problem raises
+relative to the manifest unless absolute; ``load_dataset(root, model=...)`` overrides it (a
+copied dataset whose manifest names a model that is not there). Every problem raises
 :class:`~factorasm.errors.DatasetFormatError` (or :class:`~factorasm.errors.LabelFormatError`
 for ``labels.csv``) naming the file, the line and the field.
 """
@@ -93,13 +95,15 @@ class MarkerTable:
 
 @dataclass(frozen=True)
 class Video:
-    """One recording: its marker tables per camera, its label rows, and optional IMU columns."""
+    """One recording: its marker tables per camera, its label rows (none when ``labelled`` is
+    false: the video has no ``labels.csv``), and optional IMU columns."""
 
     name: str
     folder: Path
     markers: dict[str, MarkerTable]
     labels: list[LabelRow]
     imu: dict[str, NDArray[np.float64]] | None = None
+    labelled: bool = True
 
 
 @dataclass(frozen=True)
@@ -323,11 +327,12 @@ def _load_video(dataset: Dataset, folder: Path, name: str) -> Video:
         raise DatasetFormatError(folder / unexpected[0], 0, "(file)",
                                  f"no camera of that name in the manifest; cameras: {', '.join(dataset.cameras)}")
     labels_path = folder / "labels.csv"
-    labels = read_labels(labels_path, dataset.model)
+    labelled = labels_path.exists()
+    labels = read_labels(labels_path, dataset.model) if labelled else []
     _check_intervals(labels_path, labels)
     imu_path = folder / "imu.csv"
     imu = _read_table(imu_path) if imu_path.exists() else None
-    return Video(name, folder, markers, labels, imu)
+    return Video(name, folder, markers, labels, imu, labelled)
 
 
 def _markers_from_images(dataset: Dataset, camera: str, folder: Path) -> MarkerTable:

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from factorasm.assembly import AssemblyModel, AssemblyState, StateVocabulary, reachable_states
 from factorasm.assembly.labels import state_sequence
 from factorasm.data.dataset import Dataset, Video
+from factorasm.errors import DatasetFormatError
 from factorasm.experiments.actions import single_steps
 from factorasm.experiments.protocol import VideoData
 from factorasm.factors.base import Factor
@@ -102,6 +103,10 @@ def prepare_video(dataset: Dataset, name: str, factor: Factor, candidates: State
     """Fuse one video's part poses, label its frames, and compute the factor's terms for every
     candidate state."""
     video = next(v for v in dataset.videos if v.name == name)
+    if not video.labelled:
+        raise DatasetFormatError(video.folder / "labels.csv", 0, "(file)",
+                                 "no such file: cross-validation and fitting need labelled videos "
+                                 "(decode unlabelled ones with `factorasm apply`)")
     times, observations = dataset.part_observations(video)
     truth = np.array([candidates.index(s) for s in frame_states(dataset, video, times)], dtype=np.intp)
     return VideoData(name, times, truth, factor.linear_terms(observations, list(candidates)))

@@ -194,16 +194,24 @@ def _check_candidates(out: Path, candidates: StateVocabulary, finished: bool) ->
 def _prepare(dataset: Dataset, plan: CrossvalPlan, factor: Factor, candidates: StateVocabulary,
              executor: Executor, progress: Progress) -> Corpus:
     """Every video's :class:`VideoData`, prepared on the executor."""
+    videos = prepare_videos(dataset, factor, candidates, executor, progress)
+    allowed = single_step_moves(candidates) if plan.settings.vocabulary == "open" else np.zeros((0, 0), bool)
+    return Corpus(candidates, videos, allowed)
+
+
+def prepare_videos(dataset: Dataset, factor: Factor, candidates: StateVocabulary, executor: Executor,
+                   progress: Progress = lambda message: None) -> list[VideoData]:
+    """:func:`~factorasm.experiments.corpus.prepare_video` for each video of ``dataset`` (all
+    labelled), in dataset order, on the executor (workers read the dataset from its folder)."""
     names = [v.name for v in dataset.videos]
-    tasks = [(str(plan.data), name, factor, candidates) for name in names]
+    tasks = [(str(dataset.root), name, factor, candidates) for name in names]
     videos: dict[int, VideoData] = {}
     for index, result in executor.run(_prepare_task, tasks):
         if isinstance(result, BaseException):
             raise CrossvalError(f"preparing video {names[index]} failed: {result!r}") from result
         videos[index] = result
         progress(f"prepared {len(videos)}/{len(names)} videos ({names[index]}: {len(result.times)} frames)")
-    allowed = single_step_moves(candidates) if plan.settings.vocabulary == "open" else np.zeros((0, 0), bool)
-    return Corpus(candidates, [videos[k] for k in range(len(names))], allowed)
+    return [videos[k] for k in range(len(names))]
 
 
 def _prepare_task(root: str, name: str, factor: Factor, candidates: StateVocabulary) -> VideoData:

@@ -63,7 +63,8 @@ from factorasm.errors import FactorConfigError
 from factorasm.experiments.actions import ActionVocabulary, assembly_and_action_report
 from factorasm.factors.base import Factor
 from factorasm.factors.terms import LinearTerms
-from factorasm.segmental import fit_crf
+from factorasm.segmental import SemiMarkovCRF, fit_crf
+from factorasm.segmental.fitting import PRIORS
 from factorasm.segmental.learning import grid_search
 
 Array = NDArray[np.float64]
@@ -89,7 +90,9 @@ class FoldSettings:
     """What a fold does: ``vocabulary`` ``"closed"`` or ``"open"``; ``sequence_model`` False
     decodes by framewise argmax (the ablation); ``fit_factor`` False keeps the model file's
     parameter values; ``durations`` a family of :mod:`factorasm.segmental.durations`;
-    ``outlier_nats`` the most a frame can cost a state (module docstring; ``inf``: no floor)."""
+    ``outlier_nats`` the most a frame can cost a state (module docstring; ``inf``: no floor);
+    ``end_states`` ``"any"`` (a recording may stop in any state) or ``"counted"`` (the end
+    states of the training videos, as the paper counted them)."""
 
     vocabulary: str = "closed"
     outlier_nats: float = 30.0
@@ -97,11 +100,17 @@ class FoldSettings:
     fit_factor: bool = True
     durations: str = "histogram"
     w_obs_grid: tuple[float, ...] = W_OBS_GRID
+    end_states: str = "any"
 
     def __post_init__(self) -> None:
         if self.vocabulary not in VOCABULARIES:
             raise FactorConfigError(f"vocabulary must be one of {', '.join(VOCABULARIES)}, got {self.vocabulary!r}",
                                     "vocabulary")
+        if self.end_states not in PRIORS:
+            raise FactorConfigError(f"end_states must be one of {', '.join(PRIORS)}, got {self.end_states!r}", "end_states")
+        grid = tuple(self.w_obs_grid)
+        if not grid or any(not np.isfinite(w) or w <= 0 for w in grid):
+            raise FactorConfigError(f"w_obs_grid must list observation weights > 0, got {list(grid)}", "w_obs_grid")
 
 
 @dataclass
@@ -120,22 +129,37 @@ class FoldResult:
     seconds: float
 
 
-def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: Factor,
-             candidates: StateVocabulary, settings: FoldSettings,
-             allowed: NDArray[np.bool_] | None = None) -> list[FoldResult]:
-    """Fit on ``training``, decode each of ``tests`` (module docstring). ``candidates`` are the
-    corpus states the videos' ``truth`` and terms index; ``allowed`` (C, C) the single-step
+@dataclass(frozen=True)
+class FittedFold:
+    """What a fold learned from its training videos: ``columns`` (V,) the corpus candidates it
+    decodes over, in column order; the factor's parameter ``values``; the segmental model
+    (``None``: framewise argmax); and ``outlier_nats`` (the score floor)."""
+
+    columns: NDArray[np.intp]
+    values: dict[str, float]
+    crf: SemiMarkovCRF | None
+    outlier_nats: float
+
+    def decode(self, terms: LinearTerms) -> NDArray[np.intp]:
+        """(T,) positions into ``columns`` for a video's terms over exactly these columns."""
+        scores = floor_scores(terms.scores(self.values), self.outlier_nats)
+        return self.crf.decode(scores) if self.crf is not None else scores.argmax(axis=1)
+
+
+def fit_fold(training: Sequence[VideoData], factor: Factor, num_candidates: int, settings: FoldSettings,
+             allowed: NDArray[np.bool_] | None = None) -> FittedFold:
+    """Fit everything a fold learns on ``training`` (module docstring). ``num_candidates`` is the
+    size of the corpus the videos' ``truth`` and terms index; ``allowed`` (C, C) the single-step
     moves between them (used by the open vocabulary)."""
-    start = time.perf_counter()
     attested = _attested(training)
-    columns = fold_columns(len(candidates), attested, settings.vocabulary)
-    position = np.full(len(candidates), -1, dtype=np.intp)
+    columns = fold_columns(num_candidates, attested, settings.vocabulary)
+    position = np.full(num_candidates, -1, dtype=np.intp)
     position[columns] = np.arange(len(columns))
     train_labels = [position[v.truth] for v in training]
     train_terms = [v.terms.select(states=columns) for v in training]
     values = factor.linear_values()
     if settings.fit_factor:
-        values = _fit_on_attested(factor, training, attested, len(candidates), settings.outlier_nats)
+        values = _fit_on_attested(factor, training, attested, num_candidates, settings.outlier_nats)
     crf = None
     if settings.sequence_model:
         open_moves = allowed is not None and settings.vocabulary == "open"
@@ -143,22 +167,33 @@ def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: 
         durations = None if settings.vocabulary == "open" else settings.durations
         crf = fit_crf(train_labels, len(columns), max_duration=2 * longest, durations=durations,
                       transition_smoothing=0.1 if open_moves else 0.0,
-                      allowed=allowed[np.ix_(columns, columns)] if open_moves else None)
+                      allowed=allowed[np.ix_(columns, columns)] if open_moves else None, end=settings.end_states)
         train_scores = [floor_scores(t.scores(values), settings.outlier_nats) for t in train_terms]
         crf = grid_search(crf, train_scores, train_labels, {"w_obs": settings.w_obs_grid}).crf
-    fitted = time.perf_counter() - start
+    return FittedFold(columns, dict(values), crf, settings.outlier_nats)
+
+
+def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: Factor,
+             candidates: StateVocabulary, settings: FoldSettings,
+             allowed: NDArray[np.bool_] | None = None) -> list[FoldResult]:
+    """Fit on ``training`` (:func:`fit_fold`), decode each of ``tests``. ``candidates`` are the
+    corpus states the videos' ``truth`` and terms index."""
+    start = time.perf_counter()
+    fitted = fit_fold(training, factor, len(candidates), settings, allowed)
+    position = np.full(len(candidates), -1, dtype=np.intp)
+    position[fitted.columns] = np.arange(len(fitted.columns))
+    seconds = time.perf_counter() - start
     actions = ActionVocabulary(candidates)
     results = []
     for test in tests:
         began = time.perf_counter()
-        scores = floor_scores(test.terms.select(states=columns).scores(values), settings.outlier_nats)
-        predicted = columns[crf.decode(scores) if crf is not None else scores.argmax(axis=1)]
+        predicted = fitted.columns[fitted.decode(test.terms.select(states=fitted.columns))]
         results.append(FoldResult(
             video=test.name, predicted=predicted, truth=test.truth,
             metrics=assembly_and_action_report(predicted, test.truth, actions),
-            out_of_vocabulary=float(np.mean(position[test.truth] < 0)), vocabulary_size=len(columns),
-            parameters=dict(values), w_obs=crf.w_obs if crf is not None else 1.0,
-            seconds=fitted + time.perf_counter() - began))
+            out_of_vocabulary=float(np.mean(position[test.truth] < 0)), vocabulary_size=len(fitted.columns),
+            parameters=dict(fitted.values), w_obs=fitted.crf.w_obs if fitted.crf is not None else 1.0,
+            seconds=seconds + time.perf_counter() - began))
     return results
 
 

@@ -147,13 +147,17 @@ class SemiMarkovCRF:
 
     @classmethod
     def fit(
-        cls, label_sequences: Sequence[ArrayLike], num_states: int,
-        max_duration: int | ArrayLike | None = None, **options: object,
+        cls, label_sequences: Sequence[ArrayLike], num_states: int, max_duration: int | ArrayLike | None = None,
+        transition_smoothing: float = 0.0, durations: str | None = "histogram", duration_smoothing: float = 1.0,
+        allowed: NDArray[np.bool_] | None = None, start: str = "counted", end: str = "any",
+        w_obs: float = 1.0, w_seq: float = 1.0, w_dur: float = 1.0,
     ) -> SemiMarkovCRF:
-        """Estimate a CRF from labelled frame sequences; see :func:`~factorasm.segmental.fitting.fit_crf`."""
+        """Estimate a CRF from labelled frame sequences; see :func:`~factorasm.segmental.fitting.fit_crf`
+        (the same arguments)."""
         from factorasm.segmental.fitting import fit_crf
 
-        return fit_crf(label_sequences, num_states, max_duration, **options)
+        return fit_crf(label_sequences, num_states, max_duration, transition_smoothing, durations,
+                       duration_smoothing, allowed, start, end, w_obs, w_seq, w_dur)
 
     @property
     def num_states(self) -> int:

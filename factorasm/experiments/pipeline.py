@@ -1,0 +1,252 @@
+"""A fitted pipeline: fit once on labelled recordings, save it, and decode recordings nobody labelled.
+
+A pipeline is what one cross-validation fold learns (:func:`~factorasm.experiments.protocol.fit_fold`:
+vocabulary, factor parameters, transitions, start/end priors, durations and weights), fitted on
+every video of a dataset, together with the model it was fitted for. :func:`fit` makes one,
+:func:`save` and :func:`load` keep it, :func:`predict` decodes a video with or without labels.
+Fitting on all videos but one and predicting that one gives exactly its cross-validation fold's
+predictions (tested).
+
+On disk a pipeline is a folder (no pickle; arrays are read with ``allow_pickle=False``):
+
+- ``pipeline.json``: ``format`` (:data:`FORMAT`) and ``format_version`` (:data:`FORMAT_VERSION`),
+  the library versions that wrote it, the model file's text and its SHA-256, the factor's
+  model-file name and fitted parameter values, the fold settings, the states (one joint list
+  ``[part_a, contact_a, part_b, contact_b, twist_deg]`` per state, in the order predictions
+  index them), the videos it was fitted on, and the segmental model's weights;
+- ``arrays.npz``: the segmental model's arrays: transition edges ``transition_src``,
+  ``transition_dst``, ``transition_weight``, ``start``, ``end``, ``max_duration`` and, for a
+  fitted duration table, ``duration_log_prob``.
+
+Loading refuses another format, a newer format version, a model text whose hash does not match,
+and (when predicting) a dataset whose model describes another assembly, each with a
+:class:`PipelineError` naming the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import platform
+import shutil
+import tempfile
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from factorasm.assembly import AssemblyModel, AssemblyState, StateVocabulary
+from factorasm.assembly.joints import Joint
+from factorasm.assembly.modelfile import model_from_dict
+from factorasm.data.dataset import Dataset, Video
+from factorasm.errors import FactorasmError
+from factorasm.experiments.executors import Executor
+from factorasm.experiments.protocol import FittedFold, FoldSettings, fit_fold
+from factorasm.factors.base import Factor, factors_from_model
+from factorasm.segmental import SemiMarkovCRF, Transitions
+
+FORMAT = "factorasm-pipeline"
+FORMAT_VERSION = 1
+Progress = Callable[[str], None]
+
+
+class PipelineError(FactorasmError):
+    """A pipeline that cannot be fitted, written, read or applied; the message says why."""
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """A fitted pipeline (module docstring). ``states`` are what predictions index (the fold's
+    columns, in order); ``fold`` holds the factor's values and the segmental model over them."""
+
+    model: AssemblyModel
+    model_text: str
+    factor: Factor
+    states: StateVocabulary
+    fold: FittedFold
+    settings: FoldSettings
+    trained_on: tuple[str, ...]
+    versions: dict[str, str]
+
+    @property
+    def model_sha256(self) -> str:
+        return hashlib.sha256(self.model_text.encode()).hexdigest()
+
+
+def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSettings | None = None,
+        executor: Executor | None = None, progress: Progress = lambda message: None) -> Pipeline:
+    """Fit on the labelled videos of ``dataset`` (those with a ``labels.csv``; the others are
+    left out, and ``progress`` says so). ``model_text`` is the model file's content (its
+    ``[factors.NAME]`` tables define the factor ``factor_name``); it must describe the
+    dataset's assembly. ``settings`` default to :class:`FoldSettings`' defaults. Videos are
+    prepared on ``executor`` (default: this process)."""
+    settings = settings or FoldSettings()
+    from factorasm.experiments.corpus import candidate_states, single_step_moves
+    from factorasm.experiments.crossval import prepare_videos
+
+    model = _model_from_text(model_text, "the model file")
+    if model.fingerprint != dataset.model.fingerprint:
+        raise PipelineError(f"the model file describes another assembly than the dataset's model {dataset.model_path}")
+    labelled = [v for v in dataset.videos if v.labelled]
+    if not labelled:
+        raise PipelineError(f"{dataset.root} has no labelled video to fit on (no video folder has a labels.csv)")
+    if len(labelled) < len(dataset.videos):
+        progress(f"left out {len(dataset.videos) - len(labelled)} unlabelled videos: "
+                 + ", ".join(v.name for v in dataset.videos if not v.labelled))
+    dataset = dataclasses.replace(dataset, videos=labelled)
+    factor = _factor(model, factor_name, "the model file")
+    candidates = candidate_states(dataset, settings.vocabulary)
+    progress(f"fitting {factor.name} on {len(dataset.videos)} videos over {len(candidates)} candidate states")
+    videos = prepare_videos(dataset, factor, candidates, executor or Executor(), progress)
+    allowed = single_step_moves(candidates) if settings.vocabulary == "open" else None
+    fold = fit_fold(videos, factor, len(candidates), settings, allowed)
+    states = StateVocabulary(model, (candidates[int(c)] for c in fold.columns))
+    positions = np.arange(len(states), dtype=np.intp)
+    return Pipeline(model, model_text, factor, states, dataclasses.replace(fold, columns=positions), settings,
+                    tuple(v.name for v in dataset.videos), library_versions())
+
+
+def predict(pipeline: Pipeline, dataset: Dataset, video: Video) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """Decode one video of ``dataset``: its frame times (T,) and the predicted state of each
+    frame (T,), indices into ``pipeline.states``. Labels are not read."""
+    if dataset.model.fingerprint != pipeline.model.fingerprint:
+        raise PipelineError(f"{dataset.root}: the dataset's model {dataset.model_path} describes another assembly "
+                            f"than the pipeline's model {pipeline.model.name!r}")
+    times, observations = dataset.part_observations(video)
+    if not len(times):
+        raise PipelineError(f"{video.folder}: no marker detections to decode")
+    terms = pipeline.factor.linear_terms(observations, list(pipeline.states))
+    return times, pipeline.fold.decode(terms)
+
+
+def library_versions() -> dict[str, str]:
+    """The versions of the libraries whose numbers a fitted pipeline depends on."""
+    import gtsam
+    import scipy
+    import torch
+
+    from factorasm import __version__
+
+    return {"factorasm": __version__, "format_version": str(FORMAT_VERSION), "python": platform.python_version(),
+            "numpy": np.__version__, "scipy": scipy.__version__, "torch": torch.__version__,
+            "gtsam": _gtsam_version(gtsam)}
+
+
+def _gtsam_version(gtsam: object) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("gtsam")
+    except PackageNotFoundError:
+        return str(getattr(gtsam, "__version__", "unknown"))
+
+
+# ----------------------------------------------------------------------------------- on disk
+def save(pipeline: Pipeline, path: str | Path, overwrite: bool = False) -> Path:
+    """Write ``pipeline`` to the folder ``path`` (module docstring), atomically: written beside
+    it and renamed into place. An existing folder is refused unless ``overwrite``."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise PipelineError(f"{path} already exists; pass overwrite=True (--overwrite) or choose another path")
+    crf = pipeline.fold.crf
+    document = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "versions": pipeline.versions,
+        "model_sha256": pipeline.model_sha256, "model_text": pipeline.model_text, "model_name": pipeline.model.name,
+        "factor": pipeline.factor.name, "factor_values": pipeline.fold.values,
+        "outlier_nats": pipeline.fold.outlier_nats, "settings": dataclasses.asdict(pipeline.settings),
+        "states": [[list(_joint_row(j)) for j in state] for state in pipeline.states],
+        "trained_on": list(pipeline.trained_on),
+        "segmental": None if crf is None else {"w_obs": crf.w_obs, "w_seq": crf.w_seq, "w_dur": crf.w_dur,
+                                               "dense_transitions": not crf.transitions.is_sparse},
+    }
+    arrays: dict[str, np.ndarray] = {}
+    if crf is not None:
+        arrays = {"transition_src": crf.transitions.src, "transition_dst": crf.transitions.dst,
+                  "transition_weight": crf.transitions.weight, "start": crf.start, "end": crf.end,
+                  "max_duration": crf.max_duration}
+        if crf.duration_log_prob is not None:
+            arrays["duration_log_prob"] = crf.duration_log_prob
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}-"))
+    (staging / "pipeline.json").write_text(json.dumps(document, indent=1))
+    np.savez(staging / "arrays.npz", **arrays)
+    if path.exists():
+        shutil.rmtree(path)
+    os.replace(staging, path)
+    return path
+
+
+def load(path: str | Path) -> Pipeline:
+    """Read a pipeline written by :func:`save` (module docstring for what it refuses). The
+    factor must be registered (a custom factor's plugin imported) before loading."""
+    path = Path(path)
+    document_path = path / "pipeline.json"
+    try:
+        document = json.loads(document_path.read_text())
+    except FileNotFoundError:
+        raise PipelineError(f"{document_path}: no such file (is {path} a folder written by `factorasm fit`?)") from None
+    except json.JSONDecodeError as error:
+        raise PipelineError(f"{document_path}, line {error.lineno}: not JSON ({error.msg})") from None
+    if not isinstance(document, dict) or document.get("format") != FORMAT:
+        raise PipelineError(f"{document_path}: not a factorasm pipeline (format {document.get('format')!r}, "
+                            f"expected {FORMAT!r})" if isinstance(document, dict) else f"{document_path}: not a pipeline")
+    version = document.get("format_version")
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise PipelineError(f"{document_path}: format version {version!r}; this factorasm reads versions up to "
+                            f"{FORMAT_VERSION} (upgrade factorasm)")
+    try:
+        text = document["model_text"]
+        if hashlib.sha256(text.encode()).hexdigest() != document["model_sha256"]:
+            raise PipelineError(f"{document_path}: the stored model text does not match its model_sha256 (edited?)")
+        model = _model_from_text(text, str(document_path))
+        factor = _factor(model, document["factor"], str(document_path))
+        states = StateVocabulary(model, (AssemblyState.from_joints(model, (Joint(*row) for row in joints))
+                                         for joints in document["states"]))
+        settings = FoldSettings(**{**document["settings"], "w_obs_grid": tuple(document["settings"]["w_obs_grid"])})
+        crf = None if document["segmental"] is None else _crf(path / "arrays.npz", document["segmental"], len(states))
+        fold = FittedFold(np.arange(len(states), dtype=np.intp), {k: float(v) for k, v in document["factor_values"].items()},
+                          crf, float(document["outlier_nats"]))
+        return Pipeline(model, text, factor, states, fold, settings, tuple(document["trained_on"]),
+                        dict(document["versions"]))
+    except KeyError as error:
+        raise PipelineError(f"{document_path}: missing field {error.args[0]!r}") from None
+
+
+def _crf(arrays_path: Path, weights: dict[str, object], num_states: int) -> SemiMarkovCRF:
+    try:
+        with np.load(arrays_path, allow_pickle=False) as arrays:
+            table = {name: arrays[name] for name in arrays.files}
+    except FileNotFoundError:
+        raise PipelineError(f"{arrays_path}: no such file") from None
+    needed = ("transition_src", "transition_dst", "transition_weight", "start", "end", "max_duration")
+    missing = [n for n in needed if n not in table]
+    if missing:
+        raise PipelineError(f"{arrays_path}: missing arrays {', '.join(missing)}")
+    sparse = Transitions.sparse(num_states, table["transition_src"], table["transition_dst"], table["transition_weight"])
+    transitions = Transitions.dense(sparse.to_dense()) if weights["dense_transitions"] else sparse
+    return SemiMarkovCRF(transitions, table["start"], table["end"], table["max_duration"],
+                         table.get("duration_log_prob"), w_obs=float(weights["w_obs"]),
+                         w_seq=float(weights["w_seq"]), w_dur=float(weights["w_dur"]))
+
+
+def _model_from_text(text: str, where: str) -> AssemblyModel:
+    try:
+        return model_from_dict(tomllib.loads(text), where)
+    except tomllib.TOMLDecodeError as error:
+        raise PipelineError(f"{where}: the model text is not TOML ({error})") from None
+
+
+def _factor(model: AssemblyModel, name: str, where: str) -> Factor:
+    factors = factors_from_model(model)
+    if name not in factors:
+        raise PipelineError(f"{where}: the model declares no factor {name!r}; it declares: {', '.join(factors) or 'none'}")
+    return factors[name]
+
+
+def _joint_row(joint: Joint) -> tuple[str, str, str, str, int]:
+    return joint.part_a, joint.contact_a, joint.part_b, joint.contact_b, joint.twist_deg

@@ -1,0 +1,131 @@
+"""Fit once, apply anywhere: the README's "Your own recordings", a pipeline's file format and
+what it refuses, and decoding recordings without labels."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from factorasm.assembly.labels import read_labels
+from factorasm.cli import main
+from factorasm.data.dataset import Video, load_dataset
+from factorasm.data.synthetic import TwinConfig, simulate_ikea_chair
+from factorasm.experiments.corpus import frame_states
+from factorasm.experiments.crossval import CrossvalPlan, decode_video
+from factorasm.experiments.pipeline import FORMAT_VERSION, PipelineError, fit, load, save
+from factorasm.experiments.protocol import FoldSettings
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "models" / "ikea_chair.toml"
+HELD_OUT = "p02_efficient"
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory):
+    return simulate_ikea_chair(tmp_path_factory.mktemp("twin") / "data", seed=5, config=TwinConfig(participants=2))
+
+
+def without_labels(twin: Path, out: Path, video: str) -> Path:
+    """A copy of the dataset whose ``video`` has no labels.csv (the model path made absolute)."""
+    shutil.copytree(twin, out)
+    (out / video / "labels.csv").unlink()
+    manifest = json.loads((out / "dataset.json").read_text())
+    manifest["model"] = str(MODEL)
+    (out / "dataset.json").write_text(json.dumps(manifest))
+    return out
+
+
+def frames_table(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+@pytest.mark.parametrize("factor", ["pairwise_translation", "pose_graph"])
+def test_fit_save_load_in_a_fresh_process_and_apply_gives_the_crossval_folds_predictions(twin, tmp_path, factor):
+    """README, "Your own recordings": drop one video's labels, `fit` on the others, `apply` (a
+    fresh process loads the pipeline) to the unlabelled video: its predicted states are those
+    of its leave-one-out fold, and the labels.csv written for it replays to them."""
+    reference, video_data, candidates = decode_video(CrossvalPlan(MODEL, twin, factor, plots=False), HELD_OUT)
+    expected = [candidates[int(k)].joints for k in reference.predicted]
+    data = without_labels(twin, tmp_path / "data", HELD_OUT)
+    assert main(["fit", str(MODEL), "--data", str(data), "--out", str(tmp_path / "pipeline"), "--factor", factor,
+                 "--workers", "1"]) == 0
+    done = subprocess.run([sys.executable, "-m", "factorasm", "apply", str(tmp_path / "pipeline"), "--data", str(data),
+                           "--out", str(tmp_path / "applied")], capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    pipeline = load(tmp_path / "pipeline")
+    frames = frames_table(tmp_path / "applied" / HELD_OUT / "frames.csv")
+    assert [float(f["time"]) for f in frames] == video_data.times.tolist()
+    assert "true_state" not in frames[0]  # nothing labelled to compare with
+    predicted = [pipeline.states[int(f["state"])].joints for f in frames]
+    assert predicted == expected
+    dataset = load_dataset(data)
+    rows = read_labels(tmp_path / "applied" / HELD_OUT / "labels.csv", dataset.model)
+    replay = frame_states(dataset, Video(HELD_OUT, data / HELD_OUT, {}, rows), video_data.times)
+    assert [s.joints for s in replay] == expected
+    with (tmp_path / "applied" / "metrics.csv").open() as handle:  # the labelled videos, each scored
+        scored = [row["video"] for row in csv.DictReader(handle)]
+    assert HELD_OUT not in scored and len(scored) == 3
+
+
+def test_a_pipeline_reads_back_identically_and_refuses_what_it_cannot_trust(twin, tmp_path):
+    dataset = load_dataset(twin)
+    pipeline = fit(dataset, MODEL.read_text(), "pairwise_translation", FoldSettings())
+    path = save(pipeline, tmp_path / "p")
+    again = load(path)
+    assert [s.joints for s in again.states] == [s.joints for s in pipeline.states]
+    assert again.fold.values == pipeline.fold.values and again.trained_on == pipeline.trained_on
+    for name in ("start", "end", "max_duration", "duration_log_prob"):
+        np.testing.assert_array_equal(getattr(again.fold.crf, name), getattr(pipeline.fold.crf, name))
+    np.testing.assert_array_equal(again.fold.crf.transitions.to_dense(), pipeline.fold.crf.transitions.to_dense())
+    assert again.fold.crf.w_obs == pipeline.fold.crf.w_obs
+    with pytest.raises(PipelineError, match="already exists"):
+        save(pipeline, path)
+    document = json.loads((path / "pipeline.json").read_text())
+    for change, message in (({"format_version": FORMAT_VERSION + 1}, "upgrade factorasm"),
+                            ({"model_text": document["model_text"] + "\n# edited\n"}, "does not match its model_sha256"),
+                            ({"format": "something-else"}, "not a factorasm pipeline")):
+        (path / "pipeline.json").write_text(json.dumps({**document, **change}))
+        with pytest.raises(PipelineError, match=message):
+            load(path)
+    (path / "pipeline.json").write_text(json.dumps({k: v for k, v in document.items() if k != "states"}))
+    with pytest.raises(PipelineError, match="missing field 'states'"):
+        load(path)
+    with pytest.raises(PipelineError, match="no such file"):
+        load(tmp_path / "nowhere")
+
+
+def test_fit_refuses_a_model_of_another_assembly_and_a_dataset_without_labels(twin, tmp_path):
+    dataset = load_dataset(twin)
+    duplo = (ROOT / "models" / "duplo.toml").read_text()
+    with pytest.raises(PipelineError, match="another assembly"):
+        fit(dataset, duplo, "pairwise_translation")
+    data = tmp_path / "data"
+    shutil.copytree(twin, data)
+    for video in dataset.videos:
+        (data / video.name / "labels.csv").unlink()
+    with pytest.raises(PipelineError, match="no labelled video"):
+        fit(load_dataset(data), MODEL.read_text(), "pairwise_translation")
+
+
+def test_decode_works_without_labels_and_writes_times_as_numbers(twin, tmp_path, capsys):
+    data = without_labels(twin, tmp_path / "data", HELD_OUT)
+    assert main(["decode", str(MODEL), "--data", str(data), "--video", HELD_OUT, "--factor", "pairwise_translation",
+                 "--workers", "1", "--out", str(tmp_path / "decoded")]) == 0
+    assert "no labels.csv: no metrics" in capsys.readouterr().out
+    frames = frames_table(tmp_path / "decoded" / HELD_OUT / "frames.csv")
+    assert all(float(f["time"]) >= 0 and "np." not in f["time"] for f in frames)
+    assert (tmp_path / "decoded" / "states.csv").exists()
+    assert main(["decode", str(MODEL), "--data", str(data), "--video", HELD_OUT, "--factor", "pairwise_translation",
+                 "--workers", "1", "--out", str(tmp_path / "decoded")]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p02_efficient", "--workers", "1",
+                 "--factor", "pairwise_translation"]) == 0
+    assert "assembly: accuracy" in capsys.readouterr().out
