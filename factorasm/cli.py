@@ -443,6 +443,11 @@ def _sizes(text: str) -> tuple[int, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from error
 
 
+def _plugin_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--plugin", action="append", default=[], metavar="PATH_OR_MODULE",
+                        help="a .py file or module whose import registers factors (repeatable)")
+
+
 def _fold_options(parser: argparse.ArgumentParser) -> None:
     """What a fold fits, shared by crossval, decode and fit."""
     parser.add_argument("--vocabulary", choices=["closed", "open"], default="closed",
@@ -524,6 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_argument("--factor", default="pairwise_translation", help="the factor calibrated against (default: the paper's)")
     calibrate.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s)")
     calibrate.add_argument("--cache", type=Path, default=None, help="where twins are cached")
+    _plugin_option(calibrate)
     calibrate.set_defaults(run=_calibrate)
 
     crossval = commands.add_parser("crossval", help="cross-validate a model's factor on a dataset (the paper's protocol)")
@@ -550,6 +556,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="a difficulty knob of the synthetic twin (repeatable)")
     crossval.add_argument("--cache", type=Path, default=None,
                           help="where the twin is cached (default $FACTORASM_CACHE or ~/.cache/factorasm)")
+    _plugin_option(crossval)
     crossval.set_defaults(run=_crossval)
 
     decode = commands.add_parser("decode", help="fit on a dataset's other videos and decode one video (labelled or not)")
@@ -562,6 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     decode.add_argument("--out", type=Path, default=None,
                         help="folder for states.csv and VIDEO/frames.csv, labels.csv (the layout of apply)")
     decode.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    _plugin_option(decode)
     decode.set_defaults(run=_decode)
 
     fit = commands.add_parser("fit", help="fit a pipeline on a dataset's labelled videos and save it")
@@ -572,6 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     _fold_options(fit)
     fit.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s; 1: in process)")
     fit.add_argument("--overwrite", action="store_true", help="replace an existing pipeline folder")
+    _plugin_option(fit)
     fit.set_defaults(run=_fit)
 
     apply = commands.add_parser("apply", help="decode a dataset's videos, labelled or not, with a fitted pipeline")
@@ -582,6 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="results folder (default runs/apply/PIPELINE-DATASET): states.csv, VIDEO/frames.csv, "
                             "VIDEO/labels.csv, metrics.csv for labelled videos")
     apply.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    _plugin_option(apply)
     apply.set_defaults(run=_apply)
 
     report = commands.add_parser("report", help="print a crossval run's tables as text and Markdown")
@@ -637,6 +647,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"factorasm: --{name.replace('_', '-')} must be >= 0, got {value}", file=sys.stderr)
             return 2
     try:
+        if getattr(args, "plugin", None):
+            from factorasm.factors.plugins import load_plugin
+
+            for plugin in args.plugin:
+                load_plugin(plugin)
         return args.run(args)
     except FactorasmError as error:
         print(f"factorasm: error: {error}", file=sys.stderr)

@@ -80,6 +80,11 @@ def test_a_notebook_registers_its_own_factor_in_a_few_lines(chair):
         assert factor.score(obs, chair_build(chair)[:3]).tolist() == [[0.0, 0.5, 1.0]] * 2
         with pytest.raises(FactorConfigError, match="already registered"):
             register_factor(dataclass(type("Other", (CountJoints,), {"name": "count_joints_test"})))
+        rerun = dataclass(type("CountJoints", (Factor,), {  # the same definition again: a cell run twice
+            "__qualname__": CountJoints.__qualname__, "__module__": CountJoints.__module__,
+            "__annotations__": {"per_joint": float}, "per_joint": 3.0, "name": "count_joints_test",
+            "score": CountJoints.score}))
+        assert register_factor(rerun) is rerun and FACTORS["count_joints_test"] is rerun
         spec = model_from_dict({"name": "m", "parts": {"a": "t"}, "part_types": {"t": {"contacts": {}}},
                                 "factors": {"count_joints_test": {"per_joint": 2.0}}})
         assert factors_from_model(spec)["count_joints_test"].per_joint == 2.0
@@ -95,3 +100,60 @@ def test_two_workers_give_the_serial_scores(chair):
     factor = make_factor("pose_graph")
     with ParallelScorer(2) as pool:
         np.testing.assert_array_equal(pool.score(factor, obs, states), factor.score(obs, states))
+
+
+PLUGIN = """
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from factorasm.factors import Factor, register_factor
+
+
+@register_factor
+@dataclass
+class NearParts(Factor):
+    \"\"\"Each joint of a state whose two parts are both observed scores minus their distance.\"\"\"
+
+    name: ClassVar[str] = "near_parts"
+    per_metre: float = 5.0
+
+    def score(self, observations, states):
+        model = states[0].model
+        obs = observations.for_model(model)
+        position = obs.poses[..., :3, 3]
+        scores = np.zeros((obs.num_frames, len(states)))
+        for s, state in enumerate(states):
+            for a, b in state.edges:
+                i, j = model.part_index[a], model.part_index[b]
+                both = obs.observed[:, i] & obs.observed[:, j]
+                gap = np.linalg.norm(position[:, i] - position[:, j], axis=1)
+                scores[:, s] -= np.where(both, self.per_metre * gap, 0.0)
+        return scores
+"""
+
+
+def test_a_plugin_file_brings_its_factor_to_crossval_and_its_workers(tmp_path, capsys):
+    """``factorasm crossval COPY.toml --plugin myfactor.py --factor near_parts``, with two
+    spawned workers (they import the plugin to unpickle the factor)."""
+    from factorasm.cli import main
+    from factorasm.data.synthetic import TwinConfig, simulate_ikea_chair
+
+    plugin = tmp_path / "myfactor.py"
+    plugin.write_text(PLUGIN)
+    model = tmp_path / "chair_near.toml"
+    model.write_text((ROOT / "models" / "ikea_chair.toml").read_text() + "\n[factors.near_parts]\nper_metre = 4.0\n")
+    data = simulate_ikea_chair(tmp_path / "twin", seed=2, config=TwinConfig(participants=1))
+    argv = ["crossval", str(model), "--data", str(data), "--factor", "near_parts", "--no-plots", "--out"]
+    try:
+        assert main([*argv, str(tmp_path / "without")]) == 2
+        error = capsys.readouterr().err
+        assert "unknown factor 'near_parts'" in error and "pass --plugin FILE.py" in error
+        assert main([*argv, str(tmp_path / "run"), "--plugin", str(plugin), "--workers", "2"]) == 0
+        assert "assembly" in capsys.readouterr().out
+        assert (tmp_path / "run" / "summary.csv").exists()
+        assert main([*argv, str(tmp_path / "other"), "--plugin", "no_such_plugin_module"]) == 2
+        assert "plugin 'no_such_plugin_module': no such file or module" in capsys.readouterr().err
+    finally:
+        FACTORS.pop("near_parts", None)

@@ -58,7 +58,7 @@ def test_fit_save_load_in_a_fresh_process_and_apply_gives_the_crossval_folds_pre
     assert main(["fit", str(MODEL), "--data", str(data), "--out", str(tmp_path / "pipeline"), "--factor", factor,
                  "--workers", "1"]) == 0
     done = subprocess.run([sys.executable, "-m", "factorasm", "apply", str(tmp_path / "pipeline"), "--data", str(data),
-                           "--out", str(tmp_path / "applied")], capture_output=True, text=True, cwd=tmp_path)
+                           "--out", str(tmp_path / "applied")], capture_output=True, text=True, cwd=tmp_path, check=False)
     assert done.returncode == 0, done.stderr
     pipeline = load(tmp_path / "pipeline")
     frames = frames_table(tmp_path / "applied" / HELD_OUT / "frames.csv")

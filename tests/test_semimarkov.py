@@ -272,3 +272,27 @@ def test_blocked_windows_equal_the_direct_windows(sparse):
     np.testing.assert_allclose(blocked.marginals(scores), direct.marginals(scores), atol=1e-10)
     assert blocked.score(scores, blocked.decode_segments(scores)) == pytest.approx(
         direct.score(scores, direct.decode_segments(scores)), rel=1e-12)
+
+
+def test_fitted_defaults_let_a_recording_stop_mid_assembly_and_a_segment_outlast_training():
+    """``fit``'s defaults hold on new recordings: a recording may stop in a state no training
+    video ended in, and a segment twice as long as any training segment stays one segment
+    (with the paper's counted end priors it decodes wrongly; with each state's longest segment
+    as its bound it cannot decode at all)."""
+    training = [np.repeat([0, 1, 2], [6, 5, 6]), np.repeat([0, 1, 2], [5, 6, 5])]
+    crf = SemiMarkovCRF.fit(training, 3)
+    stops = np.full((10, 3), -5.0)
+    stops[:5, 0] = stops[5:, 1] = 0.0
+    assert crf.decode(stops).tolist() == [0] * 5 + [1] * 5
+    assert SemiMarkovCRF.fit(training, 3, end="counted").decode(stops)[-1] == 2
+    long = np.full((24, 3), -5.0)
+    long[:6, 0] = long[6:18, 1] = long[18:, 2] = 0.0
+    expected = [Segment(0, 0, 5), Segment(1, 6, 17), Segment(2, 18, 23)]
+    assert labels_to_segments(crf.decode(long)) == expected
+    tight = SemiMarkovCRF.fit(training, 3, max_duration=[6, 6, 6])  # the old default: each state's longest
+    with pytest.raises(SegmentalInputError, match="every labelling is impossible"):
+        tight.decode(long)
+    with pytest.raises(SegmentalInputError, match="end must be one of counted, any"):
+        SemiMarkovCRF.fit(training, 3, end="last")
+    with pytest.raises(TypeError, match="fit"):
+        SemiMarkovCRF.fit(training, 3, w_ob=2.0)

@@ -13,12 +13,14 @@ import pickle
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Self
 
 from factorasm.errors import FactorasmError
+from factorasm.processes import check_main_guard, exit_with_parent
 
 EXECUTORS = ("local", "dask")
 
@@ -44,14 +46,19 @@ class Executor:
 
 
 class LocalExecutor(Executor):
-    """``workers`` spawned processes (``concurrent.futures``)."""
+    """``workers`` spawned processes (``concurrent.futures``). Spawned workers import the main
+    script again, so a script that starts one must keep its code under ``if __name__ ==
+    "__main__":``; :func:`check_main_guard` says so before any worker starts. Each worker
+    exits as soon as its parent process dies (no orphans)."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
 
     def __enter__(self) -> Self:
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        check_main_guard()
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=exit_with_parent)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -72,6 +79,10 @@ class LocalExecutor(Executor):
                        for index, arguments in enumerate(tasks)}
             for future in as_completed(futures):
                 error = future.exception()
+                if isinstance(error, BrokenProcessPool):
+                    raise FactorasmError(f"a worker process died ({error}); if this ran from a script, keep its code "
+                                         f"under `if __name__ == \"__main__\":` (workers are spawned and import the "
+                                         f"script again), or pass workers=1") from error
                 yield futures[future], error if error is not None else future.result()
 
 

@@ -62,22 +62,34 @@ class Factor(ABC):
 
 
 def register_factor(cls: type[Factor]) -> type[Factor]:
-    """Class decorator: make a :class:`Factor` dataclass available by its ``name``."""
+    """Class decorator: make a :class:`Factor` dataclass available by its ``name``. Registering
+    the same definition again (the same module and class name: a notebook cell run twice, a
+    module reloaded) replaces the earlier class; another class under a taken name is refused."""
     if not (isinstance(cls, type) and issubclass(cls, Factor) and dataclasses.is_dataclass(cls)):
         raise TypeError(f"{cls!r} must be a dataclass subclassing factorasm.factors.Factor")
     name = getattr(cls, "name", None)
     if not isinstance(name, str) or not name:
         raise TypeError(f"{cls.__name__} needs a class attribute `name`")
-    if name in FACTORS and FACTORS[name] is not cls:
-        raise FactorConfigError(f"a factor named {name!r} is already registered ({FACTORS[name].__name__})")
+    earlier = FACTORS.get(name)
+    if earlier is not None and (earlier.__module__, earlier.__qualname__) != (cls.__module__, cls.__qualname__):
+        raise FactorConfigError(f"a factor named {name!r} is already registered "
+                                f"({earlier.__module__}.{earlier.__qualname__}); choose another name")
     FACTORS[name] = cls
     return cls
 
 
 def make_factor(name: str, parameters: Mapping[str, Any] | None = None) -> Factor:
-    """An instance of the factor registered as ``name`` with ``parameters`` (the rest default)."""
+    """An instance of the factor registered as ``name`` with ``parameters`` (the rest default).
+    Installed packages' factors (the ``factorasm.factors`` entry-point group) are loaded the
+    first time a name is not found."""
     if name not in FACTORS:
-        raise FactorConfigError(f"unknown factor {name!r}; registered: {', '.join(sorted(FACTORS)) or 'none'}")
+        from factorasm.factors.plugins import load_entry_points
+
+        load_entry_points()
+    if name not in FACTORS:
+        raise FactorConfigError(f"unknown factor {name!r}; registered: {', '.join(sorted(FACTORS)) or 'none'} "
+                                f"(a factor of your own: pass --plugin FILE.py or --plugin MODULE, or install it "
+                                f"under the 'factorasm.factors' entry-point group)")
     cls = FACTORS[name]
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     given = dict(parameters or {})

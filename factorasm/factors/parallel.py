@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from factorasm.assembly import AssemblyState
 from factorasm.data.observations import PoseObservations
 from factorasm.factors.base import Factor
+from factorasm.processes import check_main_guard, exit_with_parent
 
 
 def _score_block(factor: Factor, observations: PoseObservations, states: Sequence[AssemblyState]) -> NDArray[np.float64]:
@@ -27,13 +28,16 @@ def _score_block(factor: Factor, observations: PoseObservations, states: Sequenc
 
 class ParallelScorer:
     """A pool of ``workers`` processes (spawned, so safe with any library state) that scores
-    blocks of frames; use as a context manager, or call :meth:`close`."""
+    blocks of frames; use as a context manager, or call :meth:`close`. Workers end with their
+    parent (:mod:`factorasm.processes`)."""
 
     def __init__(self, workers: int) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        check_main_guard()
+        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=exit_with_parent)
 
     def __enter__(self) -> Self:
         return self
