@@ -13,9 +13,11 @@ from types import ModuleType
 
 from factorasm.assembly import AssemblyState, StateVocabulary, load_model, reachable_states, relabel
 from factorasm.assembly.labels import actions_from_labels, parse_paper_label, read_labels, state_sequence
+from factorasm.assembly.modelfile import resolve_model_path
 from factorasm.errors import FactorasmError
 
-DEFAULT_MODEL = Path("models") / "ikea_chair.toml"
+DEFAULT_MODEL = Path("ikea_chair")
+"""The shipped chair model, by name (a model argument is a file, or a shipped model's name)."""
 
 
 
@@ -231,10 +233,7 @@ def _fold_settings(args: argparse.Namespace):
 
 
 def _model_text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except FileNotFoundError:
-        raise FactorasmError(f"model file {path}: no such file") from None
+    return resolve_model_path(path).read_text()
 
 
 def _first_factor(model_path: Path, factor: str | None) -> str:
@@ -280,7 +279,7 @@ def _decode(args: argparse.Namespace) -> int:
     from factorasm.segmental.segments import labels_to_segments
 
     factor = _first_factor(args.model, args.factor)
-    dataset = load_dataset(args.data)
+    dataset = load_dataset(args.data, model=args.model)
     (video,) = select_videos(dataset, [args.video])
     others = dataclasses.replace(dataset, videos=[v for v in dataset.videos if v.name != args.video])
     if args.out is not None:
@@ -313,7 +312,7 @@ def _fit(args: argparse.Namespace) -> int:
     from factorasm.experiments.pipeline import fit, save
 
     factor = _first_factor(args.model, args.factor)
-    dataset = load_dataset(args.data)
+    dataset = load_dataset(args.data, model=args.model)
     if args.out.exists() and not args.overwrite:
         raise FactorasmError(f"{args.out} already exists; pass --overwrite or choose another --out")
     with make_executor("local", args.workers) as executor:
@@ -333,7 +332,7 @@ def _apply(args: argparse.Namespace) -> int:
     from factorasm.experiments.pipeline import load
 
     pipeline = load(args.pipeline)
-    dataset = load_dataset(args.data)
+    dataset = load_dataset(args.data, model=pipeline.model)
     out = args.out or Path("runs") / "apply" / f"{args.pipeline.name}-{dataset.name}"
     _fresh_folder(out, args.overwrite)
     metrics = apply_pipeline(pipeline, dataset, out, args.video or None, _progress)
@@ -398,7 +397,7 @@ def _bench(args: argparse.Namespace) -> int:
     root = _benchmarks_root()
     _load_benchmarks(root)
     bench = importlib.import_module(f"benchmarks.{args.name}")
-    model = root / DEFAULT_MODEL if args.model == DEFAULT_MODEL and not args.model.exists() else args.model
+    model = args.model
     if args.name == "symmetry":
         result = bench.bench_symmetry(model, args.max_states, args.seed, repeats=args.repeats)
     elif args.name == "score":
@@ -458,8 +457,9 @@ def _fold_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--w-obs-grid", type=_weights, default=None,
                         help="observation weights tried, comma-separated (default: nine from 0.002 to 1, "
                              "factorasm.experiments.protocol.W_OBS_GRID)")
-    parser.add_argument("--end-states", choices=["any", "counted"], default="any",
-                        help="any: a recording may stop in any state (default); counted: only where training videos ended")
+    parser.add_argument("--end-states", choices=["counted", "any"], default="counted",
+                        help="counted: recordings end where the training videos ended (default, the paper's); "
+                             "any: a recording may stop mid-assembly")
 
 
 def _weights(text: str) -> tuple[float, ...]:
@@ -517,7 +517,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     calibrate = commands.add_parser("calibrate", help="fit the twin's knobs to the paper's figures on calibration seeds")
     calibrate.add_argument("dataset", choices=["ikea-chair"], help="which twin")
-    calibrate.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file (default %(default)s)")
+    calibrate.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="model file or shipped name (default %(default)s)")
     calibrate.add_argument("--out", type=Path, default=Path("runs") / "calibration", help="results folder (default %(default)s)")
     calibrate.add_argument("--seeds", type=_seeds, default=(100, 101),
                            help="calibration seeds, comma-separated, disjoint from the reported 0-4 (default 100,101)")
@@ -533,7 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.set_defaults(run=_calibrate)
 
     crossval = commands.add_parser("crossval", help="cross-validate a model's factor on a dataset (the paper's protocol)")
-    crossval.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
+    crossval.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors, or a shipped model's name (ikea_chair, duplo)")
     crossval.add_argument("--data", type=Path, default=None,
                           help="dataset folder (default: the synthetic twin, generated once into the cache)")
     crossval.add_argument("--out", type=Path, default=Path("runs") / "crossval", help="results folder (default %(default)s)")
@@ -560,7 +560,7 @@ def build_parser() -> argparse.ArgumentParser:
     crossval.set_defaults(run=_crossval)
 
     decode = commands.add_parser("decode", help="fit on a dataset's other videos and decode one video (labelled or not)")
-    decode.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
+    decode.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors, or a shipped model's name (ikea_chair, duplo)")
     decode.add_argument("--data", type=Path, required=True, help="dataset folder")
     decode.add_argument("--video", required=True, help="the video to decode, e.g. p01_efficient")
     decode.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
@@ -573,7 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     decode.set_defaults(run=_decode)
 
     fit = commands.add_parser("fit", help="fit a pipeline on a dataset's labelled videos and save it")
-    fit.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors")
+    fit.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors, or a shipped model's name (ikea_chair, duplo)")
     fit.add_argument("--data", type=Path, required=True, help="dataset folder (videos without labels.csv are left out)")
     fit.add_argument("--out", type=Path, required=True, help="pipeline folder to write")
     fit.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
@@ -624,7 +624,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="decode: torch-struct's T values at S=10, D=30, comma-separated, '' for none (default 25)")
     bench.add_argument("--peer-timeout", type=float, default=60.0, help="decode: seconds allowed per torch-struct call")
     bench.add_argument("--model", type=Path, default=DEFAULT_MODEL,
-                       help="model file (default %(default)s, from the checkout when not in the current folder)")
+                       help="model file or shipped name (default %(default)s)")
     bench.add_argument("--max-states", type=int, default=2000, help="symmetry: states to enumerate (default %(default)s)")
     bench.add_argument("--max-actions", type=int, default=None,
                        help="score, identify: only hypotheses within this many actions of the empty state")
@@ -647,6 +647,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"factorasm: --{name.replace('_', '-')} must be >= 0, got {value}", file=sys.stderr)
             return 2
     try:
+        if isinstance(getattr(args, "model", None), Path):
+            args.model = resolve_model_path(args.model)
         if getattr(args, "plugin", None):
             from factorasm.factors.plugins import load_plugin
 

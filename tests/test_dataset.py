@@ -153,9 +153,17 @@ def test_manifest_errors_name_the_key_and_the_choices(written, chair):
     rewrite(cameras={"top": manifest["cameras"]["top"]})
     with pytest.raises(DatasetFormatError, match="markers_bottom.csv, field '\\(file\\)': no camera of that name"):
         load_dataset(root)
-    rewrite(model="missing.toml")
-    with pytest.raises(ModelFileError, match="no such file"):
+    rewrite(model="missing.toml")  # a copied dataset whose model stayed behind: the manifest is named, and the way out
+    with pytest.raises(DatasetFormatError, match="dataset.json, field 'model': names 'missing.toml': there is no file "
+                                                 ".* and no shipped model of that name \\(shipped: duplo, ikea_chair\\); "
+                                                 "pass the model file"):
         load_dataset(root)
+    assert load_dataset(root, model=MODEL).model.fingerprint == chair.fingerprint  # given: it replaces the manifest's
+    assert load_dataset(root, model="ikea_chair").model.fingerprint == chair.fingerprint  # a shipped model by name
+    rewrite(model="ikea_chair")
+    assert load_dataset(root).model.fingerprint == chair.fingerprint
+    with pytest.raises(ModelFileError, match="no shipped model of that name"):
+        load_dataset(root, model="stool")
     (root / "dataset.json").write_text("{")
     with pytest.raises(DatasetFormatError, match="dataset.json, line 1, field '\\(syntax\\)'"):
         load_dataset(root)

@@ -129,3 +129,10 @@ def test_decode_works_without_labels_and_writes_times_as_numbers(twin, tmp_path,
     assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p02_efficient", "--workers", "1",
                  "--factor", "pairwise_translation"]) == 0
     assert "assembly: accuracy" in capsys.readouterr().out
+
+
+def test_a_fitted_weight_at_the_edge_of_its_grid_is_reported(twin):
+    dataset = load_dataset(twin)
+    with pytest.warns(UserWarning, match="at the edge of its grid .* widen the grid"):
+        pipeline = fit(dataset, MODEL.read_text(), "pairwise_translation", FoldSettings(w_obs_grid=(5.0, 10.0)))
+    assert pipeline.fold.crf.w_obs in (5.0, 10.0)

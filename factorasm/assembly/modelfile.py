@@ -84,9 +84,35 @@ class _Reader:
         return float(value)
 
 
+BUILTIN_MODELS = Path(__file__).resolve().parents[1] / "models"
+"""The models shipped with the package (the checkout's ``models/``), addressable by name."""
+
+
+def builtin_model_names() -> list[str]:
+    """Names of the shipped models (``ikea_chair``, ``duplo``, ...)."""
+    return sorted(p.stem for p in BUILTIN_MODELS.glob("*.toml"))
+
+
+def resolve_model_path(spec: str | Path) -> Path:
+    """A model file: ``spec`` itself where that file exists, else the shipped model of that
+    name (``ikea_chair`` or ``ikea_chair.toml``); a :class:`ModelFileError` naming the
+    shipped models otherwise."""
+    path = Path(spec)
+    if path.is_file():
+        return path
+    shipped = BUILTIN_MODELS / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
+    if path.parent == Path(".") and shipped.is_file():
+        return shipped
+    raise ModelFileError(path, "(file)", f"no such file, and no shipped model of that name (shipped: "
+                                         f"{', '.join(builtin_model_names())})")
+
+
 def load_model(path: str | Path) -> AssemblyModel:
-    """Read and validate a model file (TOML); see the README for the schema."""
+    """Read and validate a model file (TOML); see the README for the schema. ``path`` may
+    name a shipped model (:func:`resolve_model_path`)."""
     path = Path(path)
+    if not path.is_file():
+        path = resolve_model_path(path)
     try:
         with path.open("rb") as handle:
             raw = tomllib.load(handle)

@@ -52,10 +52,11 @@ from scipy.spatial.transform import Rotation
 
 from factorasm.assembly import AssemblyModel, load_model
 from factorasm.assembly.labels import LabelRow, read_labels, write_labels
+from factorasm.assembly.modelfile import BUILTIN_MODELS, builtin_model_names, resolve_model_path
 from factorasm.csvtables import read_records
 from factorasm.data.markers import DICTIONARIES, detect_bundle_poses
 from factorasm.data.observations import PoseObservations
-from factorasm.errors import DatasetFormatError, LabelFormatError
+from factorasm.errors import DatasetFormatError, LabelFormatError, ModelFileError
 from factorasm.geometry.ambiguity import planar_pose_alternative, resolve_flips
 from factorasm.geometry.fusion import fuse_pose_estimates
 from factorasm.geometry.lie import inverse
@@ -178,8 +179,9 @@ class Dataset:
 
 
 # --------------------------------------------------------------------------------- loading
-def load_dataset(root: str | Path) -> Dataset:
-    """Read and validate a dataset folder (see the module docstring)."""
+def load_dataset(root: str | Path, model: str | Path | AssemblyModel | None = None) -> Dataset:
+    """Read and validate a dataset folder (see the module docstring). ``model`` (a model file,
+    a shipped model's name, or a loaded model) replaces the manifest's."""
     root = Path(root)
     manifest_path = root / "dataset.json"
     try:
@@ -193,9 +195,12 @@ def load_dataset(root: str | Path) -> Dataset:
     if manifest["format"] != FORMAT:
         raise reader.fail("format", f"unsupported format {manifest['format']!r}; this reader reads {FORMAT!r}")
     name = reader.string(manifest["name"], "name")
-    model_path = Path(reader.string(manifest["model"], "model"))
-    model_path = model_path if model_path.is_absolute() else (root / model_path).resolve()
-    model = load_model(model_path)
+    named = reader.string(manifest["model"], "model")
+    if isinstance(model, AssemblyModel):
+        model_path = Path(model.source or named)
+    else:
+        model_path = _model_path(reader, root, named) if model is None else resolve_model_path(model)
+        model = load_model(model_path)
     rate = manifest["frame_rate_hz"]
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
         raise reader.fail("frame_rate_hz", f"must be a number > 0, got {rate!r}")
@@ -210,6 +215,21 @@ def load_dataset(root: str | Path) -> Dataset:
                       detection=_detection(reader, manifest, cameras))
     dataset.videos.extend(_load_video(dataset, root / video, video) for video in videos)
     return dataset
+
+
+def _model_path(reader: _Manifest, root: Path, named: str) -> Path:
+    """The manifest's model: a path relative to the manifest (or absolute), else a shipped
+    model's name."""
+    path = Path(named)
+    candidate = path if path.is_absolute() else (root / path).resolve()
+    if candidate.is_file():
+        return candidate
+    try:
+        return resolve_model_path(named)
+    except ModelFileError:
+        raise reader.fail("model", f"names {named!r}: there is no file {candidate} and no shipped model of that name "
+                                   f"(shipped: {', '.join(builtin_model_names())}); pass the model file "
+                                   f"(load_dataset(root, model=...), or the MODEL argument of the command)") from None
 
 
 class _Manifest:
@@ -433,8 +453,11 @@ def write_dataset(root: str | Path, name: str, model_path: str | Path, frame_rat
     shortest string that reads back to the same float), so loading gives back the same arrays."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    # Relative to the manifest, so the dataset and the model can move together.
-    model_path = os.path.relpath(Path(model_path).resolve(), root.resolve())
+    # A shipped model by its name (the dataset can move anywhere), else relative to the
+    # manifest (the dataset and the model can move together).
+    resolved = Path(model_path).resolve()
+    shipped = (BUILTIN_MODELS / resolved.name).resolve()
+    model_path = resolved.stem if shipped == resolved else os.path.relpath(resolved, root.resolve())
     manifest = {
         "format": FORMAT, "name": name, "model": model_path, "frame_rate_hz": frame_rate_hz,
         "cameras": {c: _row(p) for c, p in cameras.items()},

@@ -89,9 +89,11 @@ def choose(rows: Sequence[Mapping[str, str]], knobs: Sequence[str]) -> dict[str,
 
 def calibrate(model: Path, out: Path, executor: Executor, grid: Mapping[str, Sequence[float]] = DEFAULT_GRID,
               seeds: Sequence[int] = CALIBRATION_SEEDS, factor: str = "pairwise_translation",
-              base: TwinConfig = TwinConfig(), cache: Path | None = None,
+              base: TwinConfig | None = None, cache: Path | None = None,
               progress: Callable[[str], None] = lambda message: None) -> dict[str, object]:
-    """Run the grid (module docstring) into ``out`` and return the chosen point."""
+    """Run the grid (module docstring) into ``out`` and return the chosen point; ``base``
+    (default :class:`TwinConfig`'s defaults) holds the knobs outside the grid."""
+    base = base or TwinConfig()
     clash = sorted(set(seeds) & set(REPORTED_SEEDS))
     if clash:
         raise CalibrationError(f"calibration seeds {clash} are seeds the tables report ({list(REPORTED_SEEDS)}); "

@@ -76,7 +76,7 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
     one). Raises :class:`CrossvalError` naming the failed folds (after writing every other
     fold) if any fold raises."""
     out = Path(out)
-    dataset = _load(str(plan.data))
+    dataset = _load(str(plan.data), str(plan.model))
     factor = _factor(plan.model, dataset, plan.factor_name)
     groups = fold_groups([v.name for v in dataset.videos], plan.folds)
     _claim(out, _config(plan, dataset, factor, groups), resume)
@@ -98,7 +98,7 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
 
 def prepare_corpus(plan: CrossvalPlan, executor: Executor, progress: Progress = lambda message: None) -> Corpus:
     """Every video of ``plan.data`` prepared for ``plan``'s factor and vocabulary, on the executor."""
-    dataset = _load(str(plan.data))
+    dataset = _load(str(plan.data), str(plan.model))
     factor = _factor(plan.model, dataset, plan.factor_name)
     candidates = candidate_states(dataset, plan.settings.vocabulary)
     progress(f"preparing {len(dataset.videos)} videos for {factor.name} over {len(candidates)} candidate states")
@@ -119,15 +119,16 @@ def fold_groups(videos: Sequence[str], folds: str) -> list[list[str]]:
     return [list(videos[f::k]) for f in range(k)]
 
 
-def _load(root: str) -> Dataset:
-    """The dataset, loaded once per process while its manifest is unchanged (workers prepare
-    videos from the folder)."""
-    return _load_version(root, (Path(root) / "dataset.json").stat().st_mtime_ns if (Path(root) / "dataset.json").exists() else 0)
+def _load(root: str, model: str | None = None) -> Dataset:
+    """The dataset, with ``model`` (a model file) in place of its manifest's where given, loaded
+    once per process while its manifest is unchanged (workers prepare videos from the folder)."""
+    manifest = Path(root) / "dataset.json"
+    return _load_version(root, manifest.stat().st_mtime_ns if manifest.exists() else 0, model)
 
 
 @lru_cache(maxsize=4)
-def _load_version(root: str, manifest_mtime_ns: int) -> Dataset:
-    return load_dataset(root)
+def _load_version(root: str, manifest_mtime_ns: int, model: str | None) -> Dataset:
+    return load_dataset(root, model=model)
 
 
 def _factor(model_path: Path, dataset: Dataset, name: str) -> Factor:
@@ -204,7 +205,7 @@ def prepare_videos(dataset: Dataset, factor: Factor, candidates: StateVocabulary
     """:func:`~factorasm.experiments.corpus.prepare_video` for each video of ``dataset`` (all
     labelled), in dataset order, on the executor (workers read the dataset from its folder)."""
     names = [v.name for v in dataset.videos]
-    tasks = [(str(dataset.root), name, factor, candidates) for name in names]
+    tasks = [(str(dataset.root), str(dataset.model_path), name, factor, candidates) for name in names]
     videos: dict[int, VideoData] = {}
     for index, result in executor.run(_prepare_task, tasks):
         if isinstance(result, BaseException):
@@ -214,8 +215,8 @@ def prepare_videos(dataset: Dataset, factor: Factor, candidates: StateVocabulary
     return [videos[k] for k in range(len(names))]
 
 
-def _prepare_task(root: str, name: str, factor: Factor, candidates: StateVocabulary) -> VideoData:
-    return prepare_video(_load(root), name, factor, candidates)
+def _prepare_task(root: str, model: str, name: str, factor: Factor, candidates: StateVocabulary) -> VideoData:
+    return prepare_video(_load(root, model), name, factor, candidates)
 
 
 def _run_folds(corpus: Corpus, groups: list[list[str]], pending: list[int], factor: Factor,
@@ -288,7 +289,7 @@ def decode_video(plan: CrossvalPlan, video: str, executor: Executor | None = Non
                  progress: Progress = lambda message: None) -> tuple[FoldResult, VideoData, StateVocabulary]:
     """Fit on every other video of ``plan.data`` and decode ``video`` (one fold of
     :func:`run_crossval`, nothing written): the fold's result, the video and the candidates."""
-    dataset = _load(str(plan.data))
+    dataset = _load(str(plan.data), str(plan.model))
     names = [v.name for v in dataset.videos]
     if video not in names:
         raise CrossvalError(f"no video {video!r} in {plan.data}; videos: {', '.join(names)}")

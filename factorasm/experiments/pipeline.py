@@ -33,6 +33,7 @@ import platform
 import shutil
 import tempfile
 import tomllib
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,6 +106,13 @@ def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSetti
     videos = prepare_videos(dataset, factor, candidates, executor or Executor(), progress)
     allowed = single_step_moves(candidates) if settings.vocabulary == "open" else None
     fold = fit_fold(videos, factor, len(candidates), settings, allowed)
+    if fold.crf is not None and len(settings.w_obs_grid) > 1 and fold.crf.w_obs in (min(settings.w_obs_grid),
+                                                                                   max(settings.w_obs_grid)):
+        message = (f"the fitted w_obs {fold.crf.w_obs:g} is at the edge of its grid "
+                   f"({min(settings.w_obs_grid):g} to {max(settings.w_obs_grid):g}): the best value may lie beyond it; "
+                   f"widen the grid (--w-obs-grid)")
+        warnings.warn(message, stacklevel=2)
+        progress(f"warning: {message}")
     states = StateVocabulary(model, (candidates[int(c)] for c in fold.columns))
     positions = np.arange(len(states), dtype=np.intp)
     return Pipeline(model, model_text, factor, states, dataclasses.replace(fold, columns=positions), settings,

@@ -91,8 +91,10 @@ class FoldSettings:
     decodes by framewise argmax (the ablation); ``fit_factor`` False keeps the model file's
     parameter values; ``durations`` a family of :mod:`factorasm.segmental.durations`;
     ``outlier_nats`` the most a frame can cost a state (module docstring; ``inf``: no floor);
-    ``end_states`` ``"any"`` (a recording may stop in any state) or ``"counted"`` (the end
-    states of the training videos, as the paper counted them)."""
+    ``end_states`` ``"counted"`` (the end states of the training videos, as the paper counted
+    them) or ``"any"`` (a recording may stop in any state). The protocol counts them: on
+    complete recordings at the small ``w_obs`` the fit picks, an open end lets the decoder stop
+    early (one state held to its duration bound) rather than pay for the remaining segments."""
 
     vocabulary: str = "closed"
     outlier_nats: float = 30.0
@@ -100,7 +102,7 @@ class FoldSettings:
     fit_factor: bool = True
     durations: str = "histogram"
     w_obs_grid: tuple[float, ...] = W_OBS_GRID
-    end_states: str = "any"
+    end_states: str = "counted"
 
     def __post_init__(self) -> None:
         if self.vocabulary not in VOCABULARIES:

@@ -14,13 +14,15 @@ from factorasm.data.synthetic.chair import CHAIR_MODEL, simulate_ikea_chair
 from factorasm.data.synthetic.config import TwinConfig, config_dict
 
 
-def cached_twin(seed: int = 0, config: TwinConfig = TwinConfig(), cache: str | Path | None = None,
+def cached_twin(seed: int = 0, config: TwinConfig | None = None, cache: str | Path | None = None,
                 progress: Callable[[str], None] = lambda message: None) -> Path:
     """The twin for ``seed`` and ``config``, generated once into the cache folder (``cache``,
     else ``$FACTORASM_CACHE``, else ``~/.cache/factorasm``) and reused. The folder name carries
     a digest of the knobs, the library version, this checkout's model file and the simulator's
     own source, so another configuration, release, clone or edit never reads a stale twin. Written to a temporary folder
-    and renamed into place: an interrupted generation leaves nothing half-written."""
+    and renamed into place: an interrupted generation leaves nothing half-written. ``config``
+    defaults to :class:`TwinConfig`'s defaults."""
+    config = config or TwinConfig()
     from factorasm import __version__
 
     key = json.dumps({"knobs": config_dict(config), "version": __version__, "model": str(CHAIR_MODEL),

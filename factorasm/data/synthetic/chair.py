@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 
 from factorasm.assembly import Action, AssemblyModel, AssemblyState, load_model
 from factorasm.assembly.labels import LabelRow, parse_paper_label, rows_for_action, state_sequence
+from factorasm.assembly.modelfile import BUILTIN_MODELS
 from factorasm.data.dataset import MarkerTable, write_dataset
 from factorasm.data.synthetic.builds import build_actions, manual_steps
 from factorasm.data.synthetic.config import TwinConfig
@@ -58,7 +59,7 @@ from factorasm.data.synthetic.sensors import (
 from factorasm.geometry.lie import se3_exp
 
 Array = NDArray[np.float64]
-CHAIR_MODEL = Path(__file__).resolve().parents[3] / "models" / "ikea_chair.toml"
+CHAIR_MODEL = BUILTIN_MODELS / "ikea_chair.toml"
 FINISHED_CHAIR = (
     "connect(left_side, front_beam, hole_1-hole_1)", "connect(left_side, back_beam, hole_2-hole_1)",
     "connect(right_side, front_beam, hole_1-hole_2)", "connect(right_side, back_beam, hole_2-hole_2)",
@@ -89,10 +90,12 @@ class PhysicalEvents:
     rig: Array | None = None
 
 
-def twin_videos(seed: int = 0, config: TwinConfig = TwinConfig()) -> dict[str, object]:
+def twin_videos(seed: int = 0, config: TwinConfig | None = None) -> dict[str, object]:
     """The twin in memory: ``{"model", "cameras", "bundles", "videos", "physical"}``, where
     ``videos`` maps ``pNN_CONDITION`` to (marker tables per camera, label rows), as
-    :func:`write_dataset` takes, and ``physical`` maps it to its :class:`PhysicalEvents`."""
+    :func:`write_dataset` takes, and ``physical`` maps it to its :class:`PhysicalEvents`.
+    ``config`` defaults to :class:`TwinConfig`'s defaults."""
+    config = config or TwinConfig()
     rng = np.random.default_rng(seed)
     model = load_model(CHAIR_MODEL)
     bundles = marker_bundles(model)
@@ -113,9 +116,10 @@ def twin_videos(seed: int = 0, config: TwinConfig = TwinConfig()) -> dict[str, o
     return {"model": model, "cameras": cameras, "bundles": bundles, "videos": videos, "physical": physical}
 
 
-def simulate_ikea_chair(out: str | Path, seed: int = 0, config: TwinConfig = TwinConfig()) -> Path:
+def simulate_ikea_chair(out: str | Path, seed: int = 0, config: TwinConfig | None = None) -> Path:
     """Write the twin (``participants`` x 2 videos) to ``out`` and return its root. The
     cameras' manifest poses are ``T_head_camera``: the world frame is the head's."""
+    config = config or TwinConfig()
     twin = twin_videos(seed, config)
     return write_dataset(out, "ikea_chair_twin", CHAIR_MODEL, config.frame_rate_hz, twin["cameras"],
                          twin["bundles"], twin["videos"])
