@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import platform
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -39,6 +38,7 @@ from factorasm.experiments.executors import Executor
 from factorasm.experiments.outputs import (
     atomic_write,
     csv_text,
+    library_versions,
     load_fold_results,
     result_record,
     summary_table,
@@ -146,20 +146,11 @@ def _factor(model_path: Path, dataset: Dataset, name: str) -> Factor:
 
 def _config(plan: CrossvalPlan, dataset: Dataset, factor: Factor, groups: list[list[str]]) -> dict[str, object]:
     """Everything that determines the results, and the versions that produced them."""
-    import gtsam
-    import scipy
-    import torch
-
-    from factorasm import __version__
-
     return {
         "model": str(plan.model), "model_fingerprint": dataset.model.fingerprint,
         "data": str(plan.data), "data_manifest_sha256": hashlib.sha256((plan.data / "dataset.json").read_bytes()).hexdigest(),
         "factor": factor.name, "factor_parameters": factor.parameters(), "folds": groups,
-        "settings": dataclasses.asdict(plan.settings),
-        "versions": {"factorasm": __version__, "python": platform.python_version(), "numpy": np.__version__,
-                     "scipy": scipy.__version__, "gtsam": getattr(gtsam, "__version__", "unknown"),
-                     "torch": torch.__version__},
+        "settings": dataclasses.asdict(plan.settings), "versions": library_versions(),
     }
 
 

@@ -12,6 +12,7 @@ import dataclasses
 import io
 import json
 import os
+import platform
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -135,3 +136,25 @@ def atomic_write(path: Path, text: str) -> None:
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+
+
+def library_versions() -> dict[str, str]:
+    """The versions of the libraries whose numbers a run or a fitted pipeline depends on."""
+    import gtsam
+    import scipy
+    import torch
+
+    from factorasm import __version__
+
+    return {"factorasm": __version__, "python": platform.python_version(),
+            "numpy": np.__version__, "scipy": scipy.__version__, "torch": torch.__version__,
+            "gtsam": _gtsam_version(gtsam)}
+
+
+def _gtsam_version(gtsam: object) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("gtsam")
+    except PackageNotFoundError:
+        return str(getattr(gtsam, "__version__", "unknown"))

@@ -29,7 +29,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import platform
 import shutil
 import tempfile
 import tomllib
@@ -47,6 +46,7 @@ from factorasm.assembly.modelfile import model_from_dict
 from factorasm.data.dataset import Dataset, Video
 from factorasm.errors import FactorasmError
 from factorasm.experiments.executors import Executor
+from factorasm.experiments.outputs import library_versions
 from factorasm.experiments.protocol import FittedFold, FoldSettings, fit_fold
 from factorasm.factors.base import Factor, factors_from_model
 from factorasm.segmental import SemiMarkovCRF, Transitions
@@ -116,7 +116,7 @@ def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSetti
     states = StateVocabulary(model, (candidates[int(c)] for c in fold.columns))
     positions = np.arange(len(states), dtype=np.intp)
     return Pipeline(model, model_text, factor, states, dataclasses.replace(fold, columns=positions), settings,
-                    tuple(v.name for v in dataset.videos), library_versions())
+                    tuple(v.name for v in dataset.videos), {**library_versions(), "format_version": str(FORMAT_VERSION)})
 
 
 def predict(pipeline: Pipeline, dataset: Dataset, video: Video) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
@@ -130,28 +130,6 @@ def predict(pipeline: Pipeline, dataset: Dataset, video: Video) -> tuple[NDArray
         raise PipelineError(f"{video.folder}: no marker detections to decode")
     terms = pipeline.factor.linear_terms(observations, list(pipeline.states))
     return times, pipeline.fold.decode(terms)
-
-
-def library_versions() -> dict[str, str]:
-    """The versions of the libraries whose numbers a fitted pipeline depends on."""
-    import gtsam
-    import scipy
-    import torch
-
-    from factorasm import __version__
-
-    return {"factorasm": __version__, "format_version": str(FORMAT_VERSION), "python": platform.python_version(),
-            "numpy": np.__version__, "scipy": scipy.__version__, "torch": torch.__version__,
-            "gtsam": _gtsam_version(gtsam)}
-
-
-def _gtsam_version(gtsam: object) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("gtsam")
-    except PackageNotFoundError:
-        return str(getattr(gtsam, "__version__", "unknown"))
 
 
 # ----------------------------------------------------------------------------------- on disk
