@@ -271,11 +271,12 @@ def _decode(args: argparse.Namespace) -> int:
     import dataclasses
 
     from factorasm.data.dataset import load_dataset
-    from factorasm.experiments.apply import labelled_metrics, select_videos
+    from factorasm.experiments.actions import ActionVocabulary, assembly_and_action_report
+    from factorasm.experiments.apply import select_videos
     from factorasm.experiments.corpus import frame_states
     from factorasm.experiments.executors import make_executor
     from factorasm.experiments.pipeline import fit, predict
-    from factorasm.experiments.predictions import state_name, write_states_table, write_video_predictions
+    from factorasm.experiments.predictions import PredictedVideo, state_name, with_truth, write_predictions
     from factorasm.segmental.segments import labels_to_segments
 
     factor = _first_factor(args.model, args.factor)
@@ -294,15 +295,15 @@ def _decode(args: argparse.Namespace) -> int:
         step = "" if previous is None else f"  <- {pipeline.states[state] - pipeline.states[previous]!r}"
         print(f"  [{times[first]:7.1f}, {times[last]:7.1f}] s state {state:>3} ({state_name(pipeline.states[state])}){step}")
         previous = state
-    truth = frame_states(dataset, video, times) if video.labelled else None
-    if truth is None:
-        print(f"{args.video} has no labels.csv: no metrics")
+    states, true_index = pipeline.states, None
+    if video.labelled:
+        states, true_index = with_truth(pipeline.states, frame_states(dataset, video, times))
+        _print_metrics(assembly_and_action_report(predicted, true_index, ActionVocabulary(states)))
     else:
-        _print_metrics(labelled_metrics(pipeline.states, predicted, truth))
+        print(f"{args.video} has no labels.csv: no metrics")
     if args.out is not None:
-        write_states_table(args.out / "states.csv", pipeline.states)
-        write_video_predictions(args.out / video.name, pipeline.states, times, predicted, truth)
-        print(f"wrote {args.out / 'states.csv'} and {args.out / video.name}/frames.csv, labels.csv")
+        write_predictions(args.out, states, [PredictedVideo(video.name, times, predicted, true_index)])
+        print(f"wrote {args.out}: states.csv, actions.csv, {video.name}/frames.csv and labels.csv")
     return 0
 
 

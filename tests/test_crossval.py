@@ -76,9 +76,14 @@ def test_a_run_writes_the_papers_table_and_every_video(twin, tmp_path):
         assert set(r["predicted"]) <= training
         assert r["out_of_vocabulary"] == pytest.approx(np.mean([s not in training for s in r["truth"]]))
         assert r["parameters"]["lam"] > 0
-        predictions = rows(tmp_path / "run" / "predictions" / f"{r['video']}.csv")
-        assert predictions[0] == ["frame", "true_state", "predicted_state", "true_action", "predicted_action"]
-        assert [int(p[2]) for p in predictions[1:]] == r["predicted"]
+        frames = rows(tmp_path / "run" / "predictions" / r["video"] / "frames.csv")
+        assert frames[0] == ["time", "state", "name", "action", "true_state", "true_name", "true_action"]
+        assert [int(p[1]) for p in frames[1:]] == r["predicted"] and [int(p[4]) for p in frames[1:]] == r["truth"]
+        assert [float(p[0]) for p in frames[1:]] == r["times"] and r["times"][0] >= 0.0
+    states = rows(tmp_path / "run" / "predictions" / "states.csv")
+    assert states[0] == ["state", "name", "num_joints", "num_components", "joints"]
+    assert len(states) - 1 == len(json.loads((tmp_path / "run" / "candidates.json").read_text())["states"])
+    assert rows(tmp_path / "run" / "predictions" / "actions.csv")[0] == ["action", "kind", "added", "removed"]
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["factor"] == "pairwise_translation" and set(config["versions"]) >= {"numpy", "gtsam", "torch"}
 
@@ -180,7 +185,7 @@ def test_decode_trains_on_the_other_videos_and_prints_the_segments(twin, tmp_pat
     printed = capsys.readouterr().out
     assert "fitted on the 3 other labelled videos" in printed and "assembly: accuracy" in printed and "<- " in printed
     lines = (out / "p01_efficient" / "frames.csv").read_text().splitlines()
-    assert lines[0] == "time,state,name,true_state,true_name" and len(lines) > 50
+    assert lines[0] == "time,state,name,action,true_state,true_name,true_action" and len(lines) > 50
     assert float(lines[1].split(",")[0]) == 0.0
     assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p07_x"]) == 2
     assert "no video 'p07_x'" in capsys.readouterr().err

@@ -2,7 +2,7 @@
 
 ``apply_pipeline`` decodes each video (:func:`~factorasm.experiments.pipeline.predict`) and
 writes, under ``out``, the layout of :mod:`factorasm.experiments.predictions` (``states.csv``,
-``VIDEO/frames.csv``, ``VIDEO/labels.csv``), and, for the videos that have labels,
+``actions.csv``, ``VIDEO/frames.csv``, ``VIDEO/labels.csv``), and, for the videos that have labels,
 ``metrics.csv``: one row per labelled video with the assembly and action accuracy, edit and
 overlap scores and F1@10/25/50 (:func:`~factorasm.experiments.actions.assembly_and_action_report`;
 the true states outside the pipeline's vocabulary count as errors). Labels are read only for
@@ -16,13 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from factorasm.assembly import StateVocabulary
 from factorasm.data.dataset import Dataset, Video
 from factorasm.experiments.actions import ActionVocabulary, assembly_and_action_report
 from factorasm.experiments.corpus import frame_states
 from factorasm.experiments.outputs import atomic_write, csv_text
 from factorasm.experiments.pipeline import Pipeline, PipelineError, predict
-from factorasm.experiments.predictions import write_states_table, write_video_predictions
+from factorasm.experiments.predictions import PredictedVideo, with_truth, write_predictions
 
 Progress = Callable[[str], None]
 METRIC_KEYS = ("accuracy", "edit", "overlap", "f1@10", "f1@25", "f1@50")
@@ -45,27 +44,25 @@ def apply_pipeline(pipeline: Pipeline, dataset: Dataset, out: str | Path, videos
     docstring); returns the metrics of the labelled ones, ``{video: {"assembly": ..., "action": ...}}``."""
     out = Path(out)
     chosen = select_videos(dataset, videos)
-    write_states_table(out / "states.csv", pipeline.states)
-    metrics: dict[str, dict[str, dict[str, float]]] = {}
+    states = pipeline.states
+    decoded: list[tuple[Video, np.ndarray, np.ndarray, list | None]] = []
     for number, video in enumerate(chosen, start=1):
         times, predicted = predict(pipeline, dataset, video)
-        truth = frame_states(dataset, video, times) if video.labelled else None
-        write_video_predictions(out / video.name, pipeline.states, times, predicted, truth)
+        decoded.append((video, times, predicted, frame_states(dataset, video, times) if video.labelled else None))
+        progress(f"decoded {number}/{len(chosen)}: {video.name} ({len(times)} frames)")
+    for _, _, _, truth in decoded:  # one vocabulary for every table: the pipeline's, then true states it lacks
         if truth is not None:
-            metrics[video.name] = labelled_metrics(pipeline.states, predicted, truth)
-        note = "" if truth is None else f", assembly accuracy {metrics[video.name]['assembly']['accuracy']:.1f}"
-        progress(f"decoded {number}/{len(chosen)}: {video.name} ({len(times)} frames{note})")
+            states, _ = with_truth(states, truth)
+    results, metrics = [], {}
+    for video, times, predicted, truth in decoded:
+        true_index = None if truth is None else np.array([states.index(s) for s in truth], dtype=np.intp)
+        results.append(PredictedVideo(video.name, times, predicted, true_index))
+        if true_index is not None:
+            metrics[video.name] = assembly_and_action_report(predicted, true_index, ActionVocabulary(states))
+    write_predictions(out, states, results)
     if metrics:
         header = ["video"] + [f"{row} {key}" for row in ("assembly", "action") for key in METRIC_KEYS]
         rows = [[name] + [f"{m[row][key]:.2f}" for row in ("assembly", "action") for key in METRIC_KEYS]
                 for name, m in metrics.items()]
         atomic_write(out / "metrics.csv", csv_text([header, *rows]))
     return metrics
-
-
-def labelled_metrics(states: StateVocabulary, predicted: np.ndarray, truth: Sequence) -> dict[str, dict[str, float]]:
-    """The assembly and action metrics of predictions (indices into ``states``) against the true
-    frame states, over ``states`` extended by the true states it lacks."""
-    extended = StateVocabulary(states.model, states)
-    true_index = np.array([extended.add(state) for state in truth], dtype=np.intp)
-    return assembly_and_action_report(np.asarray(predicted, dtype=np.intp), true_index, ActionVocabulary(extended))

@@ -8,7 +8,10 @@ executor and writes, under ``out``:
 - ``candidates.json``: the corpus states that predictions index (``StateVocabulary`` JSON);
 - ``folds/fold_NN.json``: one file per finished fold, written atomically (a temporary file
   renamed into place), so a crash loses no finished fold and ``resume=True`` skips them;
-- ``predictions/VIDEO.csv``: per frame, time and true and predicted state and action labels;
+- ``predictions/``: ``states.csv`` and ``actions.csv`` (what the indices mean), and per video
+  ``VIDEO/frames.csv`` (time, predicted and true state and action) and ``VIDEO/labels.csv``
+  (the predicted actions in the dataset's label format), the layout of
+  :mod:`factorasm.experiments.predictions` that ``apply`` and ``decode`` write too;
 - ``per_video.csv``: every metric of every test video, with its fold and out-of-vocabulary rate;
 - ``summary.csv``: the paper's table, rows ``assembly`` and ``action``, columns ``Accuracy``,
   ``Edit Score`` and ``Overlap Score``, each ``mean+/-std`` over videos (population std); then

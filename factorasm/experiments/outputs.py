@@ -42,6 +42,7 @@ def result_record(fold: int, result: FoldResult) -> dict[str, object]:
     record["fold"] = fold
     record["predicted"] = result.predicted.tolist()
     record["truth"] = result.truth.tolist()
+    record["times"] = np.asarray(result.times, dtype=np.float64).tolist()
     return record
 
 
@@ -81,7 +82,8 @@ def pooled_f1(records: Sequence[dict[str, object]], actions: ActionVocabulary) -
 
 def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: ActionVocabulary, plots: bool,
                   frame_rate_hz: float | None = None) -> None:
-    """``summary.csv``, ``per_video.csv``, ``predictions/`` and (``plots``) ``plots/``."""
+    """``summary.csv``, ``per_video.csv``, ``predictions/`` (the layout of
+    :mod:`factorasm.experiments.predictions`) and (``plots``) ``plots/``."""
     table = summary_table(records, actions)
     header = list(table["assembly"])
     rows = [["name", *header]] + [[row, *(table[row][column] for column in header)] for row in ROWS]
@@ -94,13 +96,13 @@ def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: Acti
                       json.dumps(r["parameters"]), f"{r['seconds']:.2f}"]
                      + [f"{r['metrics'][row][metric]:.2f}" for row in ("assembly", "action") for metric in METRICS])
     atomic_write(out / "per_video.csv", csv_text(lines))
-    (out / "predictions").mkdir(exist_ok=True)
-    for r in records:
-        predicted, truth = np.array(r["predicted"]), np.array(r["truth"])
-        columns = zip(truth, predicted, actions.frame_labels(truth), actions.frame_labels(predicted))
-        rows = [["frame", "true_state", "predicted_state", "true_action", "predicted_action"]]
-        rows += [[t, *map(int, values)] for t, values in enumerate(columns)]
-        atomic_write(out / "predictions" / f"{r['video']}.csv", csv_text(rows))
+    from factorasm.experiments.predictions import PredictedVideo, write_predictions
+
+    step = 1.0 / frame_rate_hz if frame_rate_hz else 1.0  # runs written before records kept their times
+    write_predictions(out / "predictions", actions.states, [
+        PredictedVideo(r["video"], np.asarray(r.get("times", np.arange(len(r["predicted"])) * step), dtype=np.float64),
+                       np.asarray(r["predicted"], dtype=np.intp), np.asarray(r["truth"], dtype=np.intp))
+        for r in records])
     if plots:
         from factorasm.experiments.plots import plot_confusion, plot_segments
 

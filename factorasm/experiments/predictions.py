@@ -9,29 +9,48 @@ removes and adds joints is written as a disconnect in the first half of the gap 
 in the second. A first frame that is not the empty assembly gets a zero-length action at its
 time. So reading the written ``labels.csv`` back gives the decoded states at every frame (tested).
 
-The **tables** (:func:`write_video_predictions`, :func:`write_states_table`), one layout shared
-by ``factorasm apply``, ``decode`` and ``crossval``:
+:func:`write_predictions` writes one layout, shared by ``factorasm apply``, ``decode --out`` and
+``crossval`` (under its ``predictions/``):
 
-- ``states.csv``: ``state`` (the index frames use), ``name`` (its components of two or more
+- ``states.csv``: ``state`` (the index frames use; a pipeline's states first, then any true
+  state of a labelled video it cannot predict), ``name`` (its components of two or more
   parts, ``+`` within one, ``; `` between them; ``empty`` for none), ``num_joints``,
-  ``num_components`` (including single parts) and ``joints`` (every joint, ``part.contact-
-  part.contact@twist``, space-separated);
-- ``VIDEO/frames.csv``: ``time`` (s), ``state``, ``name``, and where the video is labelled
-  ``true_state`` (-1 when the true state is not in the vocabulary) and ``true_name``;
+  ``num_components`` (single parts included) and ``joints`` (every joint,
+  ``part.contact-part.contact@twist``, space-separated);
+- ``actions.csv``: ``action`` (the index frames use; equal up to symmetry, numbered in order of
+  first use, :class:`~factorasm.experiments.actions.ActionVocabulary`), ``kind`` (connect,
+  disconnect, compound), ``added`` and ``removed`` joints;
+- ``VIDEO/frames.csv``: ``time`` (s), ``state``, ``name``, ``action`` (the step into the
+  frame's segment), and where the video is labelled ``true_state``, ``true_name``,
+  ``true_action``;
 - ``VIDEO/labels.csv``: the predicted actions (above).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyState, StateVocabulary
+from factorasm.assembly.joints import Joint
 from factorasm.assembly.labels import LabelRow, rows_for_action, write_labels
+from factorasm.experiments.actions import ActionVocabulary
 from factorasm.experiments.outputs import atomic_write, csv_text
+
+
+@dataclass(frozen=True)
+class PredictedVideo:
+    """One decoded video: ``times`` (T,) s, ``predicted`` (T,) state indices, and ``truth``
+    (T,) the labelled states' indices (``None`` for an unlabelled video), into one vocabulary."""
+
+    name: str
+    times: NDArray[np.float64]
+    predicted: NDArray[np.intp]
+    truth: NDArray[np.intp] | None = None
 
 
 def predicted_label_rows(states: StateVocabulary, times: NDArray[np.float64], predicted: NDArray[np.intp]) -> list[LabelRow]:
@@ -65,28 +84,39 @@ def state_name(state: AssemblyState) -> str:
     return "; ".join("+".join(c) for c in joined) or "empty"
 
 
-def write_states_table(path: str | Path, states: StateVocabulary) -> None:
-    """``states.csv`` (module docstring)."""
-    rows = [["state", "name", "num_joints", "num_components", "joints"]]
-    for index, state in enumerate(states):
-        joints = " ".join(f"{j.part_a}.{j.contact_a}-{j.part_b}.{j.contact_b}@{j.twist_deg}" for j in sorted(state))
-        rows.append([str(index), state_name(state), str(len(state)), str(len(state.components)), joints])
-    atomic_write(Path(path), csv_text(rows))
+def write_predictions(out: str | Path, states: StateVocabulary, videos: Iterable[PredictedVideo]) -> None:
+    """The layout of the module docstring under ``out``, for ``videos`` decoded over ``states``."""
+    out = Path(out)
+    actions = ActionVocabulary(states)
+    for video in videos:
+        folder = out / video.name
+        header = ["time", "state", "name", "action"]
+        columns = [video.times.tolist(), video.predicted.tolist(), actions.frame_labels(video.predicted).tolist()]
+        if video.truth is not None:
+            header += ["true_state", "true_name", "true_action"]
+            columns += [video.truth.tolist(), actions.frame_labels(video.truth).tolist()]
+        rows = [header]
+        for values in zip(*columns):
+            row = [repr(float(values[0])), str(values[1]), state_name(states[values[1]]), str(values[2])]
+            if video.truth is not None:
+                row += [str(values[3]), state_name(states[values[3]]), str(values[4])]
+            rows.append(row)
+        atomic_write(folder / "frames.csv", csv_text(rows))
+        write_labels(folder / "labels.csv", predicted_label_rows(states, video.times, video.predicted))
+    table = [["state", "name", "num_joints", "num_components", "joints"]]
+    table += [[str(k), state_name(s), str(len(s)), str(len(s.components)), _joints(s)] for k, s in enumerate(states)]
+    atomic_write(out / "states.csv", csv_text(table))
+    table = [["action", "kind", "added", "removed"]]
+    table += [[str(k), actions[k].kind, _joints(actions[k].added), _joints(actions[k].removed)] for k in range(len(actions))]
+    atomic_write(out / "actions.csv", csv_text(table))
 
 
-def write_video_predictions(folder: str | Path, states: StateVocabulary, times: NDArray[np.float64],
-                            predicted: NDArray[np.intp], truth: Sequence[AssemblyState] | None = None) -> None:
-    """``folder/frames.csv`` and ``folder/labels.csv`` of one video (module docstring);
-    ``truth`` (T,) the labelled state of each frame, where the video is labelled."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    header = ["time", "state", "name"] + (["true_state", "true_name"] if truth is not None else [])
-    rows = [header]
-    for k, (time, index) in enumerate(zip(times, predicted)):
-        row = [repr(float(time)), str(int(index)), state_name(states[int(index)])]
-        if truth is not None:
-            true = truth[k]
-            row += [str(states.index(true)) if true in states else "-1", state_name(true)]
-        rows.append(row)
-    atomic_write(folder / "frames.csv", csv_text(rows))
-    write_labels(folder / "labels.csv", predicted_label_rows(states, times, predicted))
+def _joints(joints: Iterable[Joint]) -> str:
+    return " ".join(f"{j.part_a}.{j.contact_a}-{j.part_b}.{j.contact_b}@{j.twist_deg}" for j in sorted(joints))
+
+
+def with_truth(states: StateVocabulary, truth: Sequence[AssemblyState]) -> tuple[StateVocabulary, NDArray[np.intp]]:
+    """``states`` extended by the true states it lacks (appended, so its indices stay), and the
+    truth's indices into it."""
+    extended = StateVocabulary(states.model, states)
+    return extended, np.array([extended.add(state) for state in truth], dtype=np.intp)

@@ -117,12 +117,13 @@ class FoldSettings:
 
 @dataclass
 class FoldResult:
-    """The held-out video's predictions (corpus candidate indices) and metrics, and what the
-    fold learned."""
+    """The held-out video's predictions and truth (corpus candidate indices) at its frame
+    ``times`` (s), its metrics, and what the fold learned."""
 
     video: str
     predicted: NDArray[np.intp]
     truth: NDArray[np.intp]
+    times: Array
     metrics: dict[str, dict[str, float]]
     out_of_vocabulary: float
     vocabulary_size: int
@@ -191,7 +192,7 @@ def run_fold(tests: Sequence[VideoData], training: Sequence[VideoData], factor: 
         began = time.perf_counter()
         predicted = fitted.columns[fitted.decode(test.terms.select(states=fitted.columns))]
         results.append(FoldResult(
-            video=test.name, predicted=predicted, truth=test.truth,
+            video=test.name, predicted=predicted, truth=test.truth, times=test.times,
             metrics=assembly_and_action_report(predicted, test.truth, actions),
             out_of_vocabulary=float(np.mean(position[test.truth] < 0)), vocabulary_size=len(fitted.columns),
             parameters=dict(fitted.values), w_obs=fitted.crf.w_obs if fitted.crf is not None else 1.0,
