@@ -193,6 +193,15 @@ def _crossval(args: argparse.Namespace) -> int:
         raise FactorasmError("--knob sets the synthetic twin's difficulty; it cannot apply to --data")
     settings = _fold_settings(args)
     seeds = args.seeds or (args.seed,)
+    if args.out is None:  # one folder per configuration: another factor or dataset never collides
+        where = Path(args.data).name if args.data is not None else "twin_seed" + "-".join(map(str, seeds))
+        cell = "ablation" if args.ablation else \
+            f"{factor}-{settings.vocabulary}-{'framewise' if args.framewise else 'segmental'}"
+        args.out = Path("runs") / "crossval" / where / cell
+    if args.overwrite and args.resume:
+        raise FactorasmError("--overwrite starts afresh and --resume finishes a run: pass one of them")
+    if args.overwrite:
+        _fresh_folder(args.out, overwrite=True)
     if args.data is None and set(seeds) & set(CALIBRATION_SEEDS):
         progress(f"note: seeds {sorted(set(seeds) & set(CALIBRATION_SEEDS))} are the twin's calibration seeds; "
                  "figures on them are not held out")
@@ -537,7 +546,10 @@ def build_parser() -> argparse.ArgumentParser:
     crossval.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors, or a shipped model's name (ikea_chair, duplo)")
     crossval.add_argument("--data", type=Path, default=None,
                           help="dataset folder (default: the synthetic twin, generated once into the cache)")
-    crossval.add_argument("--out", type=Path, default=Path("runs") / "crossval", help="results folder (default %(default)s)")
+    crossval.add_argument("--out", type=Path, default=None,
+                          help="results folder (default runs/crossval/DATA/FACTOR-VOCABULARY-DECODING, "
+                               "DATA the --data folder's name or twin_seedN; runs/crossval/DATA/ablation with --ablation)")
+    crossval.add_argument("--overwrite", action="store_true", help="delete --out's earlier run first")
     crossval.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
     crossval.add_argument("--folds", default="loo", help="'loo' (leave one video out, default) or a number k")
     _fold_options(crossval)
