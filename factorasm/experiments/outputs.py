@@ -116,7 +116,7 @@ def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: Acti
 
 
 def short_name(state: AssemblyState) -> str:
-    """A segment label: joint and component counts (``6j 2c``); ``candidates.json`` has the joints."""
+    """A segment label: joint and component counts (``6j 2c``); ``predictions/states.csv`` has the joints."""
     return f"{len(state.joints)}j {len(state.components)}c"
 
 

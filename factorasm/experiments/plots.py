@@ -52,14 +52,15 @@ def plot_segments(truth: NDArray[np.intp], predicted: NDArray[np.intp], out: str
                   frame_rate_hz: float | None = None, names: Sequence[str] | None = None) -> Path:
     """Write a PNG of one video's true and predicted assembly segments on a time axis (two
     bars of coloured segments, as the paper's chair figure), each labelled ``s<index>`` with
-    ``names[index]`` below it where given. Labels are candidate-state indices
-    (``candidates.json`` of the run)."""
+    ``names[index]`` below it where given, and a caption that says so. Labels are
+    candidate-state indices (``predictions/states.csv`` of the run)."""
     pyplot = _pyplot()
     scale = 1.0 / frame_rate_hz if frame_rate_hz else 1.0
     states = np.unique(np.concatenate([truth, predicted]))
-    colours = pyplot.get_cmap("tab20")(np.linspace(0, 1, max(len(states), 2)))
-    colour = {int(s): colours[k % len(colours)] for k, s in enumerate(states)}
-    figure, axis = pyplot.subplots(figsize=(11, 2.4))
+    palette = "tab20" if len(states) <= 20 else "gist_ncar"  # every state of the figure its own colour
+    colours = pyplot.get_cmap(palette)(np.linspace(0, 1, max(len(states), 2), endpoint=palette != "tab20"))
+    colour = {int(s): colours[k] for k, s in enumerate(states)}
+    figure, axis = pyplot.subplots(figsize=(11, 2.7))
     for row, (name, labels) in enumerate((("predicted", predicted), ("true", truth))):
         for state, first, last in labels_to_segments(labels):
             start, width = first * scale, (last - first + 1) * scale
@@ -71,6 +72,10 @@ def plot_segments(truth: NDArray[np.intp], predicted: NDArray[np.intp], out: str
     axis.set_xlabel("time (s)" if frame_rate_hz else "frame")
     axis.set_xlim(0, len(truth) * scale)
     axis.set_title(title, fontsize=9)
+    legend = "s<k>: state k of predictions/states.csv (one colour per state)"
+    if names is not None:
+        legend += "; below it: its joints (j) and components (c)"
+    figure.text(0.01, 0.01, legend, fontsize=7, color="0.3", ha="left", va="bottom")
     return _save(figure, out)
 
 
