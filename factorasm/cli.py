@@ -123,6 +123,33 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check(args: argparse.Namespace) -> int:
+    from factorasm.assembly.labels import state_sequence
+    from factorasm.data.dataset import load_dataset
+
+    dataset = load_dataset(args.data, model=args.model)
+    labelled = [v for v in dataset.videos if v.labelled]
+    print(f"{dataset.root}: dataset {dataset.name!r}, model {dataset.model.name!r} ({dataset.model_path}), "
+          f"{len(dataset.cameras)} cameras ({', '.join(dataset.cameras)}), "
+          f"{sum(len(b) for b in dataset.bundles.values())} markers on {len(dataset.bundles)} parts; valid")
+    states = StateVocabulary(dataset.model)
+    for video in dataset.videos:
+        detections = sum(len(t.timestamp) for t in video.markers.values())
+        times = sorted({float(t) for table in video.markers.values() for t in table.timestamp})
+        span = f"{times[0]:.1f}-{times[-1]:.1f} s" if times else "no detections"
+        if video.labelled:
+            sequence = state_sequence(video.labels, dataset.model)
+            for state in sequence:
+                states.add(state)
+            labels = f"{len(sequence) - 1} labelled actions"
+        else:
+            labels = "unlabelled"
+        print(f"  {video.name}: {len(times)} frames ({span}), {detections} detections, {labels}")
+    print(f"{len(dataset.videos)} videos, {len(labelled)} labelled; {len(states)} distinct states in the labels "
+          f"(up to symmetry)")
+    return 0
+
+
 def _audit(args: argparse.Namespace) -> int:
     from factorasm.data.dataset import load_dataset
     from factorasm.data.synthetic.audit import audit_dataset
@@ -517,6 +544,11 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--video", required=True, help="video name, e.g. p01_efficient")
     plot.add_argument("--out", type=Path, required=True, help="PNG file to write")
     plot.set_defaults(run=_plot)
+
+    check = commands.add_parser("check", help="validate a dataset folder and print a summary of it")
+    check.add_argument("data", type=Path, help="dataset folder")
+    check.add_argument("--model", type=Path, default=None, help="model file or shipped name (default: the manifest's)")
+    check.set_defaults(run=_check)
 
     audit = commands.add_parser("audit", help="measure what a dataset's geometry gives away about its labels")
     audit.add_argument("data", type=Path, help="dataset folder")

@@ -136,3 +136,39 @@ def test_a_fitted_weight_at_the_edge_of_its_grid_is_reported(twin):
     with pytest.warns(UserWarning, match="at the edge of its grid .* widen the grid"):
         pipeline = fit(dataset, MODEL.read_text(), "pairwise_translation", FoldSettings(w_obs_grid=(5.0, 10.0)))
     assert pipeline.fold.crf.w_obs in (5.0, 10.0)
+
+
+def test_check_validates_a_dataset_and_summarises_it(twin, tmp_path, capsys):
+    data = without_labels(twin, tmp_path / "data", HELD_OUT)
+    assert main(["check", str(data)]) == 0
+    printed = capsys.readouterr().out
+    assert "valid" in printed and f"  {HELD_OUT}: " in printed and "unlabelled" in printed
+    assert "4 videos, 3 labelled" in printed
+    (data / "p01_efficient" / "labels.csv").write_text("start,end,action,object,target,contacts\n1,2,connect,left_side,x,a-b\n")
+    assert main(["check", str(data)]) == 2
+    assert "p01_efficient/labels.csv, line 2" in capsys.readouterr().err
+
+
+def test_installed_packages_register_factors_through_the_entry_point_group(monkeypatch, tmp_path):
+    """``make_factor`` loads the ``factorasm.factors`` entry points when a name is unknown."""
+    from factorasm.factors import FACTORS, make_factor, plugins
+
+    (tmp_path / "installed_factor_pkg.py").write_text(
+        "from dataclasses import dataclass\nfrom typing import ClassVar\nimport numpy as np\n"
+        "from factorasm.factors import Factor, register_factor\n\n@register_factor\n@dataclass\n"
+        "class Flat(Factor):\n    name: ClassVar[str] = 'flat_installed'\n\n"
+        "    def score(self, observations, states):\n        return np.zeros((observations.num_frames, len(states)))\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+    class Point:
+        def load(self):
+            import installed_factor_pkg
+
+            return installed_factor_pkg
+
+    monkeypatch.setattr(plugins, "_loaded_entry_points", False)
+    monkeypatch.setattr(plugins, "entry_points", lambda group: [Point()] if group == "factorasm.factors" else [])
+    try:
+        assert make_factor("flat_installed").name == "flat_installed"
+    finally:
+        FACTORS.pop("flat_installed", None)
