@@ -316,6 +316,10 @@ def _decode(args: argparse.Namespace) -> int:
     from factorasm.segmental.segments import labels_to_segments
 
     factor = _first_factor(args.model, args.factor)
+    if args.data is None:
+        from factorasm.data.synthetic import cached_twin
+
+        args.data = cached_twin(args.seed, cache=args.cache, progress=_progress)
     dataset = load_dataset(args.data, model=args.model)
     (video,) = select_videos(dataset, [args.video])
     others = dataclasses.replace(dataset, videos=[v for v in dataset.videos if v.name != args.video])
@@ -606,7 +610,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     decode = commands.add_parser("decode", help="fit on a dataset's other videos and decode one video (labelled or not)")
     decode.add_argument("model", type=Path, help="model file whose [factors.NAME] tables define the factors, or a shipped model's name (ikea_chair, duplo)")
-    decode.add_argument("--data", type=Path, required=True, help="dataset folder")
+    decode.add_argument("--data", type=Path, default=None,
+                        help="dataset folder (default: the synthetic twin of --seed, as for crossval)")
+    decode.add_argument("--seed", type=int, default=0, help="seed of the synthetic twin (default %(default)s)")
+    decode.add_argument("--cache", type=Path, default=None, help="where the twin is cached")
     decode.add_argument("--video", required=True, help="the video to decode, e.g. p01_efficient")
     decode.add_argument("--factor", default=None, help="factor to score with (default: the model file's first)")
     _fold_options(decode)

@@ -172,3 +172,13 @@ def test_installed_packages_register_factors_through_the_entry_point_group(monke
         assert make_factor("flat_installed").name == "flat_installed"
     finally:
         FACTORS.pop("flat_installed", None)
+
+
+def test_decode_without_data_decodes_the_cached_twin_of_its_seed(twin, monkeypatch, capsys):
+    import factorasm.data.synthetic as synthetic
+
+    asked = []
+    monkeypatch.setattr(synthetic, "cached_twin", lambda seed, cache=None, progress=None: asked.append(seed) or twin)
+    assert main(["decode", str(MODEL), "--video", HELD_OUT, "--seed", "5", "--factor", "pairwise_translation",
+                 "--workers", "1"]) == 0
+    assert asked == [5] and "assembly: accuracy" in capsys.readouterr().out

@@ -94,6 +94,12 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
             raise CrossvalError(f"{len(failures)} of {len(groups)} folds failed; the others are in {out / 'folds'}; "
                                 + "; ".join(f"fold {k} ({', '.join(groups[k])}): {error!r}" for k, error in failures))
     results = load_fold_results(out)
+    grid = plan.settings.w_obs_grid
+    at_edge = [r["video"] for r in results if plan.settings.sequence_model and len(grid) > 1
+               and r["w_obs"] in (min(grid), max(grid))]
+    if at_edge:
+        progress(f"warning: {len(at_edge)} of {len(results)} folds fitted w_obs at the edge of its grid "
+                 f"({min(grid):g} to {max(grid):g}); widen it with --w-obs-grid")
     actions = ActionVocabulary(StateVocabulary.from_json(dataset.model, out / "candidates.json"))
     write_outputs(out, results, actions, plan.plots, dataset.frame_rate_hz)
     return summary_table(results, actions)
