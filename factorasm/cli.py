@@ -129,24 +129,25 @@ def _check(args: argparse.Namespace) -> int:
 
     dataset = load_dataset(args.data, model=args.model)
     labelled = [v for v in dataset.videos if v.labelled]
-    print(f"{dataset.root}: dataset {dataset.name!r}, model {dataset.model.name!r} ({dataset.model_path}), "
-          f"{len(dataset.cameras)} cameras ({', '.join(dataset.cameras)}), "
-          f"{sum(len(b) for b in dataset.bundles.values())} markers on {len(dataset.bundles)} parts; valid")
+    lines = [(f"{dataset.root}: dataset {dataset.name!r}, model {dataset.model.name!r} ({dataset.model_path}), "
+              f"{len(dataset.cameras)} cameras ({', '.join(dataset.cameras)}), "
+              f"{sum(len(b) for b in dataset.bundles.values())} markers on {len(dataset.bundles)} parts")]
     states = StateVocabulary(dataset.model)
     for video in dataset.videos:
         detections = sum(len(t.timestamp) for t in video.markers.values())
         times = sorted({float(t) for table in video.markers.values() for t in table.timestamp})
         span = f"{times[0]:.1f}-{times[-1]:.1f} s" if times else "no detections"
         if video.labelled:
-            sequence = state_sequence(video.labels, dataset.model)
+            sequence = state_sequence(video.labels, dataset.model, source=video.folder / "labels.csv")
             for state in sequence:
                 states.add(state)
             labels = f"{len(sequence) - 1} labelled actions"
         else:
             labels = "unlabelled"
-        print(f"  {video.name}: {len(times)} frames ({span}), {detections} detections, {labels}")
-    print(f"{len(dataset.videos)} videos, {len(labelled)} labelled; {len(states)} distinct states in the labels "
-          f"(up to symmetry)")
+        lines.append(f"  {video.name}: {len(times)} frames ({span}), {detections} detections, {labels}")
+    lines.append(f"{len(dataset.videos)} videos, {len(labelled)} labelled; {len(states)} distinct states in the labels "
+                 f"(up to symmetry); valid")
+    print("\n".join(lines))
     return 0
 
 
@@ -287,13 +288,21 @@ def _progress(message: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
 
 
+OUTPUT_MARKERS = ("config.json", "states.csv", "summary.csv", "pipeline.json", "seeds.csv", "ablation.csv")
+"""Files one of factorasm's output folders holds: only such a folder is replaced by --overwrite."""
+
+
 def _fresh_folder(path: Path, overwrite: bool) -> None:
-    """Refuse an existing output folder unless ``overwrite`` (then it is emptied)."""
+    """Refuse an existing output folder unless ``overwrite`` (then it is removed); a non-empty
+    folder that holds no factorasm output is never removed."""
     import shutil
 
     if path.exists() and any(path.iterdir()):
         if not overwrite:
             raise FactorasmError(f"{path} already exists and is not empty; pass --overwrite or choose another --out")
+        if not any((path / name).exists() for name in OUTPUT_MARKERS):
+            raise FactorasmError(f"{path} holds no factorasm results (none of {', '.join(OUTPUT_MARKERS)}); "
+                                 f"--overwrite replaces only those: choose another --out")
         shutil.rmtree(path)
 
 

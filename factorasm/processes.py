@@ -22,15 +22,16 @@ from factorasm.errors import FactorasmError
 
 
 def check_main_guard() -> None:
-    """Refuse to spawn workers from a process that is itself a spawned child importing its
-    parent's main script (the script has no ``if __name__ == "__main__":`` guard), or from a
-    main script whose source has no such guard, with a :class:`FactorasmError` that says how
-    to fix it. Interactive sessions and notebooks (no main file) pass."""
+    """Refuse to spawn workers from a spawned child still importing its parent's main script
+    (multiprocessing's own bootstrapping test: the script has no ``if __name__ ==
+    "__main__":`` guard), or from a main script whose source has no such guard, with a
+    :class:`FactorasmError` that says how to fix it. Interactive sessions, notebooks and
+    ``python -m`` (no main file to re-run) pass."""
     main = sys.modules.get("__main__")
     advice = ("worker processes are spawned and import the main script again; put the script's code under "
               "`if __name__ == \"__main__\":` (or use workers=1)")
-    if getattr(main, "__name__", "") == "__mp_main__" or multiprocessing.parent_process() is not None:
-        raise FactorasmError(f"a local executor was started inside a worker process: {advice}")
+    if getattr(multiprocessing.current_process(), "_inheriting", False):  # a spawned child importing the script
+        raise FactorasmError(f"workers were started while a worker process was still importing the main script: {advice}")
     path = getattr(main, "__file__", None)
     if path is None or getattr(main, "__spec__", None) is not None:  # interactive, or `python -m module`
         return

@@ -164,6 +164,9 @@ def test_manifest_errors_name_the_key_and_the_choices(written, chair):
     assert load_dataset(root).model.fingerprint == chair.fingerprint
     with pytest.raises(ModelFileError, match="no shipped model of that name"):
         load_dataset(root, model="stool")
+    with pytest.raises(DatasetFormatError, match="field 'model': names .*ikea_chair.toml, which describes another "
+                                                 "assembly than the model given"):
+        load_dataset(root, model="duplo")
     (root / "dataset.json").write_text("{")
     with pytest.raises(DatasetFormatError, match="dataset.json, line 1, field '\\(syntax\\)'"):
         load_dataset(root)

@@ -69,7 +69,7 @@ def test_fit_save_load_in_a_fresh_process_and_apply_gives_the_crossval_folds_pre
     dataset = load_dataset(data)
     rows = read_labels(tmp_path / "applied" / HELD_OUT / "labels.csv", dataset.model)
     replay = frame_states(dataset, Video(HELD_OUT, data / HELD_OUT, {}, rows), video_data.times)
-    assert [s.joints for s in replay] == expected
+    assert [s.canonical_key() for s in replay] == [pipeline.states[int(f["state"])].canonical_key() for f in frames]
     with (tmp_path / "applied" / "metrics.csv").open() as handle:  # the labelled videos, each scored
         scored = [row["video"] for row in csv.DictReader(handle)]
     assert HELD_OUT not in scored and len(scored) == 3
@@ -175,10 +175,68 @@ def test_installed_packages_register_factors_through_the_entry_point_group(monke
 
 
 def test_decode_without_data_decodes_the_cached_twin_of_its_seed(twin, monkeypatch, capsys):
-    import factorasm.data.synthetic as synthetic
+    from factorasm.data import synthetic
 
     asked = []
     monkeypatch.setattr(synthetic, "cached_twin", lambda seed, cache=None, progress=None: asked.append(seed) or twin)
     assert main(["decode", str(MODEL), "--video", HELD_OUT, "--seed", "5", "--factor", "pairwise_translation",
                  "--workers", "1"]) == 0
     assert asked == [5] and "assembly: accuracy" in capsys.readouterr().out
+
+
+def test_predicted_labels_replay_up_to_symmetry_with_single_steps_and_compound_changes(chair):
+    """A first frame that is not empty (a zero-length action at its time), a change that is one
+    connection only up to symmetry (written as that connection), and a change that removes and
+    adds joints (a disconnect, then a connect, in the gap): the rows replay to the states."""
+    from factorasm.assembly import StateVocabulary
+    from factorasm.assembly.labels import parse_paper_label, state_sequence
+    from factorasm.experiments.predictions import predicted_label_rows
+    from tests.conftest import CHAIR_BUILD
+
+    build = state_sequence([parse_paper_label(t, start=float(i), end=i + 0.5) for i, t in enumerate(CHAIR_BUILD)], chair)
+    other = state_sequence([parse_paper_label("connect(right_side, back_beam, hole_2-hole_2)")], chair)[1]
+    states = StateVocabulary.canonical(chair, [build[1], build[2], other])
+    one_beam = next(k for k, s in enumerate(states) if s.equivalent(build[1]))
+    two_beams = next(k for k, s in enumerate(states) if s.equivalent(build[2]))
+    right_side = next(k for k, s in enumerate(states) if s.equivalent(other))
+    predicted = np.array([one_beam, one_beam, two_beams, two_beams, right_side, right_side])
+    times = np.arange(6) * 0.5
+    rows = predicted_label_rows(states, times, predicted)
+    replay = frame_states_of(chair, rows, times)
+    assert [s.canonical_key() for s in replay] == [states[k].canonical_key() for k in predicted]
+    steps: dict[tuple[float, float], set[str]] = {}
+    for row in rows:
+        steps.setdefault((row.start, row.end), set()).add(row.action)
+    assert steps == {(0.0, 0.0): {"connect"}, (0.75, 1.0): {"connect"},  # one connection: the beam on the left side
+                     (1.625, 1.75): {"disconnect"}, (1.875, 2.0): {"connect"}}  # both beams off, the right side's on
+    assert sum(r.action == "connect" and (r.start, r.end) == (0.75, 1.0) for r in rows) == 1
+
+
+def frame_states_of(model, rows, times):
+    from factorasm.assembly.labels import state_sequence
+
+    states = state_sequence(rows, model)
+    ends = sorted({row.end for row in rows})
+    return [states[int(np.searchsorted(ends, t, side="right"))] for t in times]
+
+
+def test_a_framewise_pipeline_round_trips_and_overwrite_spares_folders_that_are_not_outputs(twin, tmp_path, capsys):
+    dataset = load_dataset(twin)
+    framewise = fit(dataset, MODEL.read_text(), "pairwise_translation", FoldSettings(sequence_model=False))
+    again = load(save(framewise, tmp_path / "framewise"))
+    assert framewise.fold.crf is None and again.fold.crf is None and again.fold.values == framewise.fold.values
+    video = dataset.videos[0]
+    np.testing.assert_array_equal(predict_states(again, dataset, video), predict_states(framewise, dataset, video))
+    precious = tmp_path / "precious"
+    precious.mkdir()
+    (precious / "notes.txt").write_text("keep me")
+    with pytest.raises(PipelineError, match="not a pipeline folder"):
+        save(framewise, precious, overwrite=True)
+    assert main(["apply", str(tmp_path / "framewise"), "--data", str(twin), "--out", str(precious), "--overwrite"]) == 2
+    assert "holds no factorasm results" in capsys.readouterr().err and (precious / "notes.txt").exists()
+
+
+def predict_states(pipeline, dataset, video):
+    from factorasm.experiments.pipeline import predict
+
+    return predict(pipeline, dataset, video)[1]

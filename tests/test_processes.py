@@ -100,9 +100,9 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_a_worker_cannot_start_workers_of_its_own(monkeypatch):
+def test_a_child_still_importing_the_script_cannot_start_workers(monkeypatch):
     import multiprocessing
 
-    monkeypatch.setattr(multiprocessing, "parent_process", lambda: object())
-    with pytest.raises(FactorasmError, match="inside a worker process"):
+    monkeypatch.setattr(multiprocessing.current_process(), "_inheriting", True, raising=False)
+    with pytest.raises(FactorasmError, match="still importing the main script"):
         make_executor("local", 2).__enter__()

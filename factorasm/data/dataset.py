@@ -56,7 +56,7 @@ from factorasm.assembly.modelfile import BUILTIN_MODELS, builtin_model_names, re
 from factorasm.csvtables import read_records
 from factorasm.data.markers import DICTIONARIES, detect_bundle_poses
 from factorasm.data.observations import PoseObservations
-from factorasm.errors import DatasetFormatError, LabelFormatError, ModelFileError
+from factorasm.errors import DatasetFormatError, LabelFormatError
 from factorasm.geometry.ambiguity import planar_pose_alternative, resolve_flips
 from factorasm.geometry.fusion import fuse_pose_estimates
 from factorasm.geometry.lie import inverse
@@ -196,11 +196,7 @@ def load_dataset(root: str | Path, model: str | Path | AssemblyModel | None = No
         raise reader.fail("format", f"unsupported format {manifest['format']!r}; this reader reads {FORMAT!r}")
     name = reader.string(manifest["name"], "name")
     named = reader.string(manifest["model"], "model")
-    if isinstance(model, AssemblyModel):
-        model_path = Path(model.source or named)
-    else:
-        model_path = _model_path(reader, root, named) if model is None else resolve_model_path(model)
-        model = load_model(model_path)
+    model, model_path = _dataset_model(reader, root, named, model)
     rate = manifest["frame_rate_hz"]
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
         raise reader.fail("frame_rate_hz", f"must be a number > 0, got {rate!r}")
@@ -217,19 +213,37 @@ def load_dataset(root: str | Path, model: str | Path | AssemblyModel | None = No
     return dataset
 
 
-def _model_path(reader: _Manifest, root: Path, named: str) -> Path:
-    """The manifest's model: a path relative to the manifest (or absolute), else a shipped
-    model's name."""
+def _dataset_model(reader: _Manifest, root: Path, named: str,
+                   given: str | Path | AssemblyModel | None) -> tuple[AssemblyModel, Path]:
+    """The model and its file: ``given`` where there is one (it must describe the same
+    assembly as the manifest's model, where that one is found), else the manifest's."""
+    manifest_path = _manifest_model_path(root, named)
+    if given is None:
+        if manifest_path is None:
+            raise reader.fail("model", f"names {named!r}: there is no file {(root / named).resolve()} and no shipped "
+                                       f"model of that name (shipped: {', '.join(builtin_model_names())}); pass the "
+                                       f"model file (load_dataset(root, model=...), or the MODEL argument of the command)")
+        return load_model(manifest_path), manifest_path
+    if isinstance(given, AssemblyModel):
+        model, given_path = given, manifest_path or Path(given.source or named)
+    else:
+        given_path = resolve_model_path(given)
+        model = load_model(given_path)
+    if manifest_path is not None and load_model(manifest_path).fingerprint != model.fingerprint:
+        raise reader.fail("model", f"names {manifest_path}, which describes another assembly than the model given "
+                                   f"({given_path}): parts, contacts or rules differ")
+    return model, given_path
+
+
+def _manifest_model_path(root: Path, named: str) -> Path | None:
+    """The manifest's model file: a path relative to the manifest (or absolute), else a
+    shipped model of that name; ``None`` where neither exists."""
     path = Path(named)
     candidate = path if path.is_absolute() else (root / path).resolve()
     if candidate.is_file():
         return candidate
-    try:
-        return resolve_model_path(named)
-    except ModelFileError:
-        raise reader.fail("model", f"names {named!r}: there is no file {candidate} and no shipped model of that name "
-                                   f"(shipped: {', '.join(builtin_model_names())}); pass the model file "
-                                   f"(load_dataset(root, model=...), or the MODEL argument of the command)") from None
+    shipped = BUILTIN_MODELS / (path.name if path.suffix == ".toml" else f"{path.name}.toml")
+    return shipped if path.parent == Path(".") and shipped.is_file() else None
 
 
 class _Manifest:

@@ -20,7 +20,7 @@ from factorasm.data.dataset import Dataset, Video
 from factorasm.experiments.actions import ActionVocabulary, assembly_and_action_report
 from factorasm.experiments.corpus import frame_states
 from factorasm.experiments.outputs import atomic_write, csv_text
-from factorasm.experiments.pipeline import Pipeline, PipelineError, predict
+from factorasm.experiments.pipeline import EmptyVideoError, Pipeline, PipelineError, predict
 from factorasm.experiments.predictions import PredictedVideo, with_truth, write_predictions
 
 Progress = Callable[[str], None]
@@ -47,7 +47,11 @@ def apply_pipeline(pipeline: Pipeline, dataset: Dataset, out: str | Path, videos
     states = pipeline.states
     decoded: list[tuple[Video, np.ndarray, np.ndarray, list | None]] = []
     for number, video in enumerate(chosen, start=1):
-        times, predicted = predict(pipeline, dataset, video)
+        try:
+            times, predicted = predict(pipeline, dataset, video)
+        except EmptyVideoError as error:  # the others still decode
+            progress(f"skipped {video.name}: {error}")
+            continue
         decoded.append((video, times, predicted, frame_states(dataset, video, times) if video.labelled else None))
         progress(f"decoded {number}/{len(chosen)}: {video.name} ({len(times)} frames)")
     for _, _, _, truth in decoded:  # one vocabulary for every table: the pipeline's, then true states it lacks

@@ -108,5 +108,8 @@ def prepare_video(dataset: Dataset, name: str, factor: Factor, candidates: State
                                  "no such file: cross-validation and fitting need labelled videos "
                                  "(decode unlabelled ones with `factorasm apply`)")
     times, observations = dataset.part_observations(video)
+    if not len(times):
+        raise DatasetFormatError(video.folder, 0, "(markers)", "no marker detections in any camera: nothing to fit on "
+                                 "(leave the video out of the manifest)")
     truth = np.array([candidates.index(s) for s in frame_states(dataset, video, times)], dtype=np.intp)
     return VideoData(name, times, truth, factor.linear_terms(observations, list(candidates)))

@@ -60,6 +60,10 @@ class PipelineError(FactorasmError):
     """A pipeline that cannot be fitted, written, read or applied; the message says why."""
 
 
+class EmptyVideoError(PipelineError):
+    """A video without a single marker detection: there is nothing to decode."""
+
+
 @dataclass(frozen=True)
 class Pipeline:
     """A fitted pipeline (module docstring). ``states`` are what predictions index (the fold's
@@ -127,7 +131,7 @@ def predict(pipeline: Pipeline, dataset: Dataset, video: Video) -> tuple[NDArray
                             f"than the pipeline's model {pipeline.model.name!r}")
     times, observations = dataset.part_observations(video)
     if not len(times):
-        raise PipelineError(f"{video.folder}: no marker detections to decode")
+        raise EmptyVideoError(f"{video.folder}: no marker detections to decode")
     terms = pipeline.factor.linear_terms(observations, list(pipeline.states))
     return times, pipeline.fold.decode(terms)
 
@@ -139,12 +143,15 @@ def save(pipeline: Pipeline, path: str | Path, overwrite: bool = False) -> Path:
     path = Path(path)
     if path.exists() and not overwrite:
         raise PipelineError(f"{path} already exists; pass overwrite=True (--overwrite) or choose another path")
+    if path.exists() and not (path / "pipeline.json").is_file():
+        raise PipelineError(f"{path} exists and is not a pipeline folder (no pipeline.json); it is not replaced")
     crf = pipeline.fold.crf
     document = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "versions": pipeline.versions,
         "model_sha256": pipeline.model_sha256, "model_text": pipeline.model_text, "model_name": pipeline.model.name,
         "factor": pipeline.factor.name, "factor_values": pipeline.fold.values,
-        "outlier_nats": pipeline.fold.outlier_nats, "settings": dataclasses.asdict(pipeline.settings),
+        "outlier_nats": repr(float(pipeline.fold.outlier_nats)),
+        "settings": {**dataclasses.asdict(pipeline.settings), "outlier_nats": repr(float(pipeline.settings.outlier_nats))},
         "states": [[list(_joint_row(j)) for j in state] for state in pipeline.states],
         "trained_on": list(pipeline.trained_on),
         "segmental": None if crf is None else {"w_obs": crf.w_obs, "w_seq": crf.w_seq, "w_dur": crf.w_dur,
@@ -159,6 +166,7 @@ def save(pipeline: Pipeline, path: str | Path, overwrite: bool = False) -> Path:
             arrays["duration_log_prob"] = crf.duration_log_prob
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}-"))
+    staging.chmod(0o755)
     (staging / "pipeline.json").write_text(json.dumps(document, indent=1))
     np.savez(staging / "arrays.npz", **arrays)
     if path.exists():
@@ -182,7 +190,7 @@ def load(path: str | Path) -> Pipeline:
         raise PipelineError(f"{document_path}: not a factorasm pipeline (format {document.get('format')!r}, "
                             f"expected {FORMAT!r})" if isinstance(document, dict) else f"{document_path}: not a pipeline")
     version = document.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
         raise PipelineError(f"{document_path}: format version {version!r}; this factorasm reads versions up to "
                             f"{FORMAT_VERSION} (upgrade factorasm)")
     try:
@@ -193,7 +201,8 @@ def load(path: str | Path) -> Pipeline:
         factor = _factor(model, document["factor"], str(document_path))
         states = StateVocabulary(model, (AssemblyState.from_joints(model, (Joint(*row) for row in joints))
                                          for joints in document["states"]))
-        settings = FoldSettings(**{**document["settings"], "w_obs_grid": tuple(document["settings"]["w_obs_grid"])})
+        raw = document["settings"]
+        settings = FoldSettings(**{**raw, "w_obs_grid": tuple(raw["w_obs_grid"]), "outlier_nats": float(raw["outlier_nats"])})
         crf = None if document["segmental"] is None else _crf(path / "arrays.npz", document["segmental"], len(states))
         fold = FittedFold(np.arange(len(states), dtype=np.intp), {k: float(v) for k, v in document["factor_values"].items()},
                           crf, float(document["outlier_nats"]))
@@ -201,6 +210,8 @@ def load(path: str | Path) -> Pipeline:
                         dict(document["versions"]))
     except KeyError as error:
         raise PipelineError(f"{document_path}: missing field {error.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError) as error:  # a field of the wrong type or shape
+        raise PipelineError(f"{document_path}: unreadable pipeline ({type(error).__name__}: {error})") from None
 
 
 def _crf(arrays_path: Path, weights: dict[str, object], num_states: int) -> SemiMarkovCRF:

@@ -4,10 +4,13 @@ A decoded video is a state per frame (indices into a vocabulary). As **label row
 dataset format (:func:`predicted_label_rows`), each change of state between frames ``k-1`` and
 ``k`` becomes the action ``states[new] - states[old]`` (its edges and contacts), ending at frame
 ``k``'s time (a frame's state is the one after every action that ended by its time, as the
-dataset's labels are read) and starting halfway between the two frames. A change that both
+dataset's labels are read) and starting halfway between the two frames: the one connection or
+disconnection that leads to the new state up to symmetry where there is one, else the
+difference of the two. A change that both
 removes and adds joints is written as a disconnect in the first half of the gap and a connect
 in the second. A first frame that is not the empty assembly gets a zero-length action at its
-time. So reading the written ``labels.csv`` back gives the decoded states at every frame (tested).
+time. So reading the written ``labels.csv`` back gives the decoded states (up to symmetry) at
+every frame (tested).
 
 :func:`write_predictions` writes one layout, shared by ``factorasm apply``, ``decode --out`` and
 ``crossval`` (under its ``predictions/``):
@@ -35,10 +38,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.assembly import AssemblyState, StateVocabulary
+from factorasm.assembly import Action, AssemblyState, StateVocabulary
 from factorasm.assembly.joints import Joint
 from factorasm.assembly.labels import LabelRow, rows_for_action, write_labels
-from factorasm.experiments.actions import ActionVocabulary
+from factorasm.experiments.actions import ActionVocabulary, single_steps
 from factorasm.experiments.outputs import atomic_write, csv_text
 
 
@@ -54,27 +57,31 @@ class PredictedVideo:
 
 
 def predicted_label_rows(states: StateVocabulary, times: NDArray[np.float64], predicted: NDArray[np.intp]) -> list[LabelRow]:
-    """Label rows whose replay gives ``states[predicted[k]]`` at each frame time ``times[k]``
-    (module docstring); ``times`` (T,) increasing, ``predicted`` (T,) indices into ``states``."""
+    """Label rows whose replay gives, at each frame time ``times[k]``, a state equivalent (up
+    to symmetry) to ``states[predicted[k]]`` (module docstring); ``times`` (T,) increasing,
+    ``predicted`` (T,) indices into ``states``. Each change is written as one connection or
+    disconnection where one leads from the replayed state to the new class (the step the
+    ``action`` column names), else as the difference of the two."""
     rows: list[LabelRow] = []
     model = states.model
-    previous = AssemblyState.empty(model)
+    replayed = AssemblyState.empty(model)
     for k, index in enumerate(predicted):
-        current = states[int(index)]
-        if current == previous:
+        target = states[int(index)]
+        if replayed.equivalent(target):
             continue
-        action = current - previous
+        key = target.canonical_key()
+        action = next((a for a, after in single_steps(replayed) if after.canonical_key() == key), target - replayed)
         if k == 0:
             rows += rows_for_action(action, float(times[0]), float(times[0]))
         else:
             before, after = float(times[k - 1]), float(times[k])
             gap = after - before
             if action.removed and action.added:
-                rows += rows_for_action(type(action)(model, removed=action.removed), before + gap / 4, before + gap / 2)
-                rows += rows_for_action(type(action)(model, added=action.added), before + 3 * gap / 4, after)
+                rows += rows_for_action(Action(model, removed=action.removed), before + gap / 4, before + gap / 2)
+                rows += rows_for_action(Action(model, added=action.added), before + 3 * gap / 4, after)
             else:
                 rows += rows_for_action(action, before + gap / 2, after)
-        previous = current
+        replayed = action.apply(replayed)
     return rows
 
 

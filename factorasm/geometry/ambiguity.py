@@ -104,7 +104,7 @@ def _support(candidates: Array, usable: NDArray[np.bool_], owner: NDArray[np.int
     agree &= (owner[:, :, None] != owner[:, None, :]) & usable[:, None, :] & usable[:, :, None]
     same_marker = owner[:, :, None] == owner[:, None, :]
     by_marker = (agree[:, :, None, :] & same_marker[:, None]).any(axis=3)  # (T, C, C): by d's marker
-    first_of_marker = ~np.triu(same_marker, k=1).any(axis=1) & usable  # count each marker once
+    first_of_marker = ~np.triu(same_marker & usable[:, :, None], k=1).any(axis=1) & usable  # each marker once
     return (by_marker & first_of_marker[:, None, :]).sum(axis=2)
 
 
