@@ -296,3 +296,21 @@ def test_fitted_defaults_let_a_recording_stop_mid_assembly_and_a_segment_outlast
         SemiMarkovCRF.fit(training, 3, end="last")
     with pytest.raises(TypeError, match="fit"):
         SemiMarkovCRF.fit(training, 3, w_ob=2.0)
+
+
+def test_the_model_is_frozen_so_its_cached_transitions_cannot_go_stale():
+    """Assigning a weight after construction is refused (it would leave the cached scaled
+    transitions of the old weight); ``with_weights`` gives a model whose log Z is that of one
+    built with the new weight, and a negative weight is refused there too."""
+    import dataclasses
+
+    crf = SemiMarkovCRF.fit([np.repeat([0, 1, 2], [3, 2, 3])], 3, transition_smoothing=1.0)
+    scores = np.random.default_rng(0).normal(size=(9, 3))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        crf.w_seq = 3.0
+    changed = crf.with_weights(w_seq=3.0)
+    fresh = SemiMarkovCRF(crf.transitions, crf.start, crf.end, crf.max_duration, crf.duration_log_prob, w_seq=3.0)
+    assert changed.log_partition(scores) == pytest.approx(fresh.log_partition(scores), abs=1e-12)
+    assert changed.log_partition(scores) != pytest.approx(crf.log_partition(scores))
+    with pytest.raises(SegmentalInputError, match="w_seq must be finite and >= 0"):
+        crf.with_weights(w_seq=-1.0)

@@ -80,7 +80,7 @@ class Marginals(NamedTuple):
     log_partition: float | Array
 
 
-@dataclass
+@dataclass(frozen=True)
 class SemiMarkovCRF:
     """Semi-Markov CRF over ``S`` states (see the module docstring for the score).
 
@@ -100,7 +100,9 @@ class SemiMarkovCRF:
         the duration term (the paper's W_obs and W_seq; ``w_dur`` extends it).
 
     Every inference method takes one (T, S) array, or a (B, T, S) batch with ``lengths`` (B,)
-    (default: all T); batch results are per sequence.
+    (default: all T); batch results are per sequence. The model is frozen (it caches the
+    ``w_seq``-scaled transitions): :meth:`with_weights` or ``dataclasses.replace`` makes a
+    changed copy, validated like a new one.
     """
 
     transitions: Transitions
@@ -114,16 +116,16 @@ class SemiMarkovCRF:
 
     def __post_init__(self) -> None:
         if not isinstance(self.transitions, Transitions):
-            self.transitions = Transitions.dense(self.transitions)
+            object.__setattr__(self, "transitions", Transitions.dense(self.transitions))
         num_states = self.transitions.num_states
-        self.start = _vector(self.start, num_states, "start")
-        self.end = _vector(self.end, num_states, "end")
+        object.__setattr__(self, "start", _vector(self.start, num_states, "start"))
+        object.__setattr__(self, "end", _vector(self.end, num_states, "end"))
         bounds = np.broadcast_to(np.asarray(self.max_duration), (num_states,))
         if not np.issubdtype(bounds.dtype, np.integer) or (bounds < 1).any():
             raise SegmentalInputError(
                 f"max_duration must be integers >= 1 (frames), got {np.asarray(self.max_duration).tolist()}"
             )
-        self.max_duration = bounds.astype(np.intp)
+        object.__setattr__(self, "max_duration", bounds.astype(np.intp))
         if self.duration_log_prob is not None:
             durations = np.asarray(self.duration_log_prob, dtype=np.float64)
             if durations.ndim != 2 or durations.shape[0] != num_states:
@@ -137,13 +139,13 @@ class SemiMarkovCRF:
                 )
             if np.isnan(durations).any() or np.isposinf(durations).any():
                 raise SegmentalInputError("duration_log_prob contains NaN or +inf")
-            self.duration_log_prob = durations
+            object.__setattr__(self, "duration_log_prob", durations)
         for name in ("w_obs", "w_seq", "w_dur"):
             value = float(getattr(self, name))
             if not np.isfinite(value) or value < 0:
                 raise SegmentalInputError(f"{name} must be finite and >= 0, got {value}")
-            setattr(self, name, value)
-        self._scaled_transitions = self.transitions.scaled(self.w_seq)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_scaled_transitions", self.transitions.scaled(self.w_seq))
 
     @classmethod
     def fit(
