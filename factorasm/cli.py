@@ -382,6 +382,8 @@ def _apply(args: argparse.Namespace) -> int:
     from factorasm.experiments.pipeline import load
 
     pipeline = load(args.pipeline)
+    if args.open_end:
+        pipeline = pipeline.with_open_end()
     dataset = load_dataset(args.data, model=pipeline.model)
     out = args.out or Path("runs") / "apply" / f"{args.pipeline.name}-{dataset.name}"
     _fresh_folder(out, args.overwrite)
@@ -652,6 +654,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="results folder (default runs/apply/PIPELINE-DATASET): states.csv, VIDEO/frames.csv, "
                             "VIDEO/labels.csv, metrics.csv for labelled videos")
     apply.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    apply.add_argument("--open-end", action="store_true",
+                       help="recordings may stop in any state (lifts the end states counted at fit)")
     _plugin_option(apply)
     apply.set_defaults(run=_apply)
 

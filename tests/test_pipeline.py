@@ -240,3 +240,25 @@ def predict_states(pipeline, dataset, video):
     from factorasm.experiments.pipeline import predict
 
     return predict(pipeline, dataset, video)[1]
+
+
+def test_apply_can_let_a_recording_stop_mid_assembly(twin):
+    """A pipeline fitted with counted end states ends every decode in a state training videos
+    ended in; ``with_open_end`` (``apply --open-end``) lifts that."""
+    dataset = load_dataset(twin)
+    pipeline = fit(dataset, MODEL.read_text(), "pairwise_translation")
+    assert pipeline.settings.end_states == "counted" and np.isneginf(pipeline.fold.crf.end).any()
+    opened = pipeline.with_open_end()
+    assert (opened.fold.crf.end == 0).all() and opened.settings.end_states == "any"
+    assert opened.fold.crf.w_obs == pipeline.fold.crf.w_obs and opened.fold.values == pipeline.fold.values
+    video = dataset.videos[0]
+    times, observations = dataset.part_observations(video)
+    cut = len(times) // 2  # the recording stops halfway through the build
+    from factorasm.data.observations import PoseObservations
+
+    half = PoseObservations.create(observations.parts, observations.poses[:cut], observations.observed[:cut])
+    terms = pipeline.factor.linear_terms(half, list(pipeline.states))
+    ends = {int(pipeline.fold.decode(terms)[-1]), int(opened.fold.decode(terms)[-1])}
+    counted_ends = set(np.flatnonzero(np.isfinite(pipeline.fold.crf.end)).tolist())
+    assert int(pipeline.fold.decode(terms)[-1]) in counted_ends
+    assert ends - counted_ends, "the open end should let the half recording stop where it is"

@@ -82,6 +82,15 @@ class Pipeline:
     def model_sha256(self) -> str:
         return hashlib.sha256(self.model_text.encode()).hexdigest()
 
+    def with_open_end(self) -> Pipeline:
+        """The same pipeline letting a recording stop in any state (no end prior): for
+        recordings that may stop mid-assembly when it was fitted with counted end states."""
+        if self.fold.crf is None:
+            return self
+        crf = dataclasses.replace(self.fold.crf, end=np.zeros(len(self.states)))
+        return dataclasses.replace(self, fold=dataclasses.replace(self.fold, crf=crf),
+                                   settings=dataclasses.replace(self.settings, end_states="any"))
+
 
 def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSettings | None = None,
         executor: Executor | None = None, progress: Progress = lambda message: None) -> Pipeline:
