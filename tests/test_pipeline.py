@@ -262,3 +262,14 @@ def test_apply_can_let_a_recording_stop_mid_assembly(twin):
     counted_ends = set(np.flatnonzero(np.isfinite(pipeline.fold.crf.end)).tolist())
     assert int(pipeline.fold.decode(terms)[-1]) in counted_ends
     assert ends - counted_ends, "the open end should let the half recording stop where it is"
+
+
+def test_apply_refuses_a_dataset_of_another_assembly(twin, tmp_path, capsys):
+    dataset = load_dataset(twin)
+    save(fit(dataset, MODEL.read_text(), "pairwise_translation"), tmp_path / "pipeline")
+    data = tmp_path / "data"
+    shutil.copytree(twin, data)
+    manifest = json.loads((data / "dataset.json").read_text())
+    (data / "dataset.json").write_text(json.dumps({**manifest, "model": "duplo"}))
+    assert main(["apply", str(tmp_path / "pipeline"), "--data", str(data), "--out", str(tmp_path / "out")]) == 2
+    assert "field 'model': names" in capsys.readouterr().err
