@@ -272,4 +272,4 @@ def test_apply_refuses_a_dataset_of_another_assembly(twin, tmp_path, capsys):
     manifest = json.loads((data / "dataset.json").read_text())
     (data / "dataset.json").write_text(json.dumps({**manifest, "model": "duplo"}))
     assert main(["apply", str(tmp_path / "pipeline"), "--data", str(data), "--out", str(tmp_path / "out")]) == 2
-    assert "field 'model': names" in capsys.readouterr().err
+    assert "field 'model': names" in (error := capsys.readouterr().err) and "another assembly" in error
