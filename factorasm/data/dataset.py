@@ -137,8 +137,8 @@ class Dataset:
         poses there: each detection of a part's marker, in any camera, is one estimate
         ``T_world_camera T_camera_marker inv(T_part_marker)`` (:mod:`factorasm.geometry.fusion`).
         With ``resolve_marker_flips``, each estimate first takes whichever of the marker's two
-        planar solutions agrees with the part's other estimates, or else with its previous
-        frame (:mod:`factorasm.geometry.ambiguity`). Estimates more than ``outlier_m`` or
+        planar solutions agrees with the part's other markers, or else keeps the part's track
+        smoothest over the frames before and after (:mod:`factorasm.geometry.ambiguity`). Estimates more than ``outlier_m`` or
         ``outlier_deg`` from the frame's medoid estimate of that part are then dropped
         (``None``: keep all)."""
         owner = {marker: part for part, markers in self.bundles.items() for marker in markers}

@@ -5,8 +5,9 @@ writes, under ``out``, the layout of :mod:`factorasm.experiments.predictions` (`
 ``actions.csv``, ``VIDEO/frames.csv``, ``VIDEO/labels.csv``), and, for the videos that have labels,
 ``metrics.csv``: one row per labelled video with the assembly and action accuracy, edit and
 overlap scores and F1@10/25/50 (:func:`~factorasm.experiments.actions.assembly_and_action_report`;
-the true states outside the pipeline's vocabulary count as errors). Labels are read only for
-these metrics, after decoding.
+the true states outside the pipeline's vocabulary count as errors). Labels play no part in
+decoding; they are compared with its result afterwards. A video without detections is skipped
+(and said so); the others still decode.
 """
 
 from __future__ import annotations
