@@ -5,7 +5,8 @@ A plugin is a Python file or an importable module whose import registers factors
 
 - a path ``DIR/NAME.py`` is imported as the module ``NAME`` with ``DIR`` put first on
   ``sys.path``, so that worker processes (which inherit ``sys.path`` when spawned, and import a
-  factor's module when they unpickle it) find the same module;
+  factor's module when they unpickle it) find the same module (first, so that no installed
+  module of the same name stands in for it; keep plugin folders free of other modules);
 - anything else is a module name (``mypackage.factors``).
 
 Installed packages declare theirs in the ``factorasm.factors`` entry-point group
@@ -58,4 +59,8 @@ def load_entry_points() -> None:
         return
     _loaded_entry_points = True
     for point in entry_points(group=ENTRY_POINT_GROUP):
-        point.load()
+        try:
+            point.load()
+        except Exception as error:
+            raise FactorConfigError(f"the {ENTRY_POINT_GROUP!r} entry point {getattr(point, 'name', point)!r} "
+                                    f"failed to import: {error!r}") from error
