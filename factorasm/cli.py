@@ -440,6 +440,68 @@ def _load_benchmarks(root: Path) -> ModuleType:
     return module
 
 
+def _segment(args: argparse.Namespace) -> int:
+    """Cross-validate (default), fit and save (--save), or apply (--pipeline) a segmenter."""
+    from factorasm.experiments.executors import make_executor
+    from factorasm.experiments.segmentation import apply_segmenter, cross_validate
+    from factorasm.experiments.segmenter import (
+        SegmenterSettings,
+        fit_segmenter,
+        load_segmenter,
+        save_segmenter,
+    )
+
+    if args.save is not None and args.pipeline is not None:
+        raise FactorasmError("--save fits a segmenter and --pipeline applies one: choose one")
+    dataset = _scored_dataset(args)
+    name = dataset.source.name if dataset.source.is_dir() else dataset.source.parent.name
+    if args.pipeline is not None:
+        segmenter = load_segmenter(args.pipeline)
+        out = args.out or Path("runs") / "segment" / f"{args.pipeline.name}-{name}"
+        _fresh_folder(out, args.overwrite)
+        apply_segmenter(segmenter, dataset, out, _progress)
+        _progress(f"predictions in {out / 'predictions'}")
+        return 0
+    settings = SegmenterSettings(
+        downsample=args.downsample, durations=args.durations, w_obs_grid=tuple(args.w_obs_grid),
+        learn_bias=not args.no_bias, learn_videos=args.learn_videos, seed=args.seed)
+    if args.save is not None:
+        labelled = [v for v in dataset.videos if v.labelled]
+        if len(labelled) < len(dataset.videos):
+            _progress(f"left out {len(dataset.videos) - len(labelled)} unlabelled videos")
+        segmenter = fit_segmenter(labelled, dataset.labels, dataset.background, settings, _progress)
+        save_segmenter(segmenter, args.save, args.overwrite)
+        _progress(f"segmenter fitted on {len(labelled)} videos, saved to {args.save}")
+        return 0
+    out = args.out or Path("runs") / "segment" / f"{name}-{dataset.classifier}"
+    if not args.resume:
+        _fresh_folder(out, args.overwrite)
+    folds = args.folds if args.folds == "loo" else int(args.folds)
+    with make_executor("local", args.workers) as executor:
+        cross_validate(dataset, out, settings, folds, args.methods.split(","), executor, args.resume,
+                       not args.no_plots, _progress)
+    _progress(f"results in {out} (summary.csv, per_video.csv, predictions/, plots/)")
+    return 0
+
+
+def _scored_dataset(args: argparse.Namespace):  # -> ScoredDataset
+    """The scores ``factorasm segment`` reads: an IKEA ASM export or the documented layout."""
+    from factorasm.data.ikea_asm import GROUND_TRUTH, ikea_asm_classifiers, read_ikea_asm
+    from factorasm.data.scores import read_scores
+
+    layout = args.format or ("ikea-asm" if (args.data / GROUND_TRUTH).is_file() else "scores")
+    if layout == "ikea-asm":
+        if args.classifier is None:
+            raise FactorasmError(f"{args.data} is an IKEA ASM export: pass --classifier, one of "
+                                 f"{', '.join(ikea_asm_classifiers(args.data)) or 'none (no *.segments_pred.csv.gz)'}")
+        dataset = read_ikea_asm(args.data, args.classifier)
+        return dataset.with_background(args.background) if args.background is not None else dataset
+    if args.scores is None:
+        raise FactorasmError("say what the score files hold: --scores log (log-probabilities or logits) or "
+                             "--scores probabilities")
+    return read_scores(args.data, args.scores, args.background)
+
+
 def _bench(args: argparse.Namespace) -> int:
     """Load the checkout's benchmarks (:func:`_load_benchmarks`) and run the one named."""
     import importlib
@@ -658,6 +720,40 @@ def build_parser() -> argparse.ArgumentParser:
                        help="recordings may stop in any state (lifts the end states counted at fit)")
     _plugin_option(apply)
     apply.set_defaults(run=_apply)
+
+    segment = commands.add_parser(
+        "segment", help="segment framewise classifier scores with the semi-Markov layer (cross-validated, "
+                        "beside raw argmax and an HMM), or fit/apply a segmenter")
+    segment.add_argument("data", type=Path, help="a folder of scores (mapping.txt, scores/, groundTruth/; see the "
+                                                 "README) or an IKEA ASM export (gt_segments.csv.gz)")
+    segment.add_argument("--format", choices=["scores", "ikea-asm"], default=None,
+                         help="the folder's layout (default: ikea-asm where gt_segments.csv.gz exists)")
+    segment.add_argument("--classifier", default=None, help="ikea-asm: which classifier's outputs")
+    segment.add_argument("--scores", choices=["log", "probabilities"], default=None,
+                         help="scores layout: what the score files hold (required there)")
+    segment.add_argument("--background", default=None,
+                         help="class left out of edit and F1 (default: NA for ikea-asm, none otherwise)")
+    segment.add_argument("--downsample", type=int, default=10, help="frames per block decoded as one (default %(default)s)")
+    segment.add_argument("--durations", default="auto", help="duration family, or auto: by held-out likelihood")
+    segment.add_argument("--w-obs-grid", type=_weights, default=(0.025, 0.05, 0.1, 0.2, 0.4),
+                         help="per-frame observation weights tried on the training videos (default %(default)s)")
+    segment.add_argument("--no-bias", action="store_true", help="do not learn the per-class bias")
+    segment.add_argument("--learn-videos", type=int, default=30,
+                         help="training videos the CLL learning uses, a seeded choice (default %(default)s)")
+    segment.add_argument("--seed", type=int, default=0, help="seed of that choice (default %(default)s)")
+    segment.add_argument("--folds", default="loo", help="'loo' (leave one video out, default) or a number k")
+    segment.add_argument("--methods", default="argmax,hmm,semi-markov",
+                         help="comma-separated, of argmax, hmm, semi-markov (default %(default)s)")
+    segment.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s; 1: in process)")
+    segment.add_argument("--out", type=Path, default=None, help="results folder (default runs/segment/DATA-CLASSIFIER)")
+    segment.add_argument("--overwrite", action="store_true", help="replace --out's earlier run")
+    segment.add_argument("--resume", action="store_true", help="finish a run in --out, keeping its finished folds")
+    segment.add_argument("--no-plots", action="store_true", help="skip the timeline PNGs")
+    segment.add_argument("--save", type=Path, default=None,
+                         help="fit on every labelled video and save the segmenter to this folder (no cross-validation)")
+    segment.add_argument("--pipeline", type=Path, default=None,
+                         help="decode every video (labelled or not) with a segmenter saved by --save")
+    segment.set_defaults(run=_segment)
 
     report = commands.add_parser("report", help="print a crossval run's tables as text and Markdown")
     report.add_argument("out", type=Path, help="a crossval --out folder")

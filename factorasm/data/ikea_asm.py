@@ -27,38 +27,18 @@ import gzip
 import json
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from factorasm.data.scores import ScoredDataset, ScoredVideo
 from factorasm.errors import DatasetFormatError
 
 GROUND_TRUTH = "gt_segments.csv.gz"
 PREDICTIONS_SUFFIX = ".segments_pred.csv.gz"
 BACKGROUND = "NA"
 PROBABILITY_SUM_TOLERANCE = 1e-3
-
-
-@dataclass(frozen=True)
-class ScoredVideo:
-    """One video: ``log_scores`` (T, C) framewise log-probabilities, ``truth`` (T,) label indices."""
-
-    name: str
-    log_scores: NDArray[np.float64]
-    truth: NDArray[np.intp]
-
-
-@dataclass(frozen=True)
-class ScoredDataset:
-    """A classifier's outputs on every video: ``labels`` (C,) names in index order,
-    ``background`` the index of ``NA`` (``None`` if absent), ``videos`` in file order."""
-
-    classifier: str
-    labels: tuple[str, ...]
-    background: int | None
-    videos: tuple[ScoredVideo, ...]
 
 
 def ikea_asm_classifiers(folder: str | Path) -> list[str]:
@@ -115,7 +95,7 @@ def read_ikea_asm(folder: str | Path, classifier: str) -> ScoredDataset:
             truth[start:end + 1] = label
         videos.append(ScoredVideo(name, scores, truth))
     background = labels.index(BACKGROUND) if BACKGROUND in labels else None
-    return ScoredDataset(classifier, tuple(labels), background, tuple(videos))
+    return ScoredDataset(classifier, tuple(labels), background, tuple(videos), predictions_path)
 
 
 def _rows(path: Path, required: tuple[str, ...]) -> Iterator[tuple[int, dict[str, str]]]:

@@ -7,16 +7,12 @@ every video of a dataset, together with the model it was fitted for. :func:`fit`
 Fitting on all videos but one and predicting that one gives exactly its cross-validation fold's
 predictions (tested).
 
-On disk a pipeline is a folder (no pickle; arrays are read with ``allow_pickle=False``):
-
-- ``pipeline.json``: ``format`` (:data:`FORMAT`) and ``format_version`` (:data:`FORMAT_VERSION`),
-  the library versions that wrote it, the model file's text and its SHA-256, the factor's
-  model-file name and fitted parameter values, the fold settings, the states (one joint list
-  ``[part_a, contact_a, part_b, contact_b, twist_deg]`` per state, in the order predictions
-  index them), the videos it was fitted on, and the segmental model's weights;
-- ``arrays.npz``: the segmental model's arrays: transition edges ``transition_src``,
-  ``transition_dst``, ``transition_weight``, ``start``, ``end``, ``max_duration`` and, for a
-  fitted duration table, ``duration_log_prob``.
+On disk a pipeline is a folder of the shared format (:mod:`~factorasm.experiments.pipeline_files`)
+of kind ``assembly``: ``pipeline.json`` holds the model file's text and its SHA-256, the
+factor's model-file name and fitted parameter values, the fold settings, the states (one joint
+list ``[part_a, contact_a, part_b, contact_b, twist_deg]`` per state, in the order predictions
+index them), the videos it was fitted on, and the segmental model's weights; ``arrays.npz``
+the segmental model's arrays.
 
 Loading refuses another format, a newer format version, a model text whose hash does not match,
 and (when predicting) a dataset whose model describes another assembly, each with a
@@ -27,10 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
-import os
-import shutil
-import tempfile
 import tomllib
 import warnings
 from collections.abc import Callable
@@ -44,20 +36,22 @@ from factorasm.assembly import AssemblyModel, AssemblyState, StateVocabulary
 from factorasm.assembly.joints import Joint
 from factorasm.assembly.modelfile import model_from_dict
 from factorasm.data.dataset import Dataset, Video
-from factorasm.errors import FactorasmError
 from factorasm.experiments.executors import Executor
 from factorasm.experiments.outputs import library_versions
+from factorasm.experiments.pipeline_files import (
+    FORMAT_VERSION,
+    PipelineError,
+    crf_arrays,
+    crf_from_arrays,
+    read_arrays,
+    read_document,
+    write_folder,
+)
 from factorasm.experiments.protocol import FittedFold, FoldSettings, fit_fold
 from factorasm.factors.base import Factor, factors_from_model
-from factorasm.segmental import SemiMarkovCRF, Transitions
 
-FORMAT = "factorasm-pipeline"
-FORMAT_VERSION = 1
 Progress = Callable[[str], None]
-
-
-class PipelineError(FactorasmError):
-    """A pipeline that cannot be fitted, written, read or applied; the message says why."""
+__all__ = ["FORMAT_VERSION", "EmptyVideoError", "Pipeline", "PipelineError", "fit", "load", "predict", "save"]
 
 
 class EmptyVideoError(PipelineError):
@@ -147,61 +141,28 @@ def predict(pipeline: Pipeline, dataset: Dataset, video: Video) -> tuple[NDArray
 
 # ----------------------------------------------------------------------------------- on disk
 def save(pipeline: Pipeline, path: str | Path, overwrite: bool = False) -> Path:
-    """Write ``pipeline`` to the folder ``path`` (module docstring), atomically: written beside
-    it and renamed into place. An existing folder is refused unless ``overwrite``."""
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise PipelineError(f"{path} already exists; pass overwrite=True (--overwrite) or choose another path")
-    if path.exists() and not (path / "pipeline.json").is_file():
-        raise PipelineError(f"{path} exists and is not a pipeline folder (no pipeline.json); it is not replaced")
+    """Write ``pipeline`` to the folder ``path`` (module docstring), atomically. An existing
+    folder is refused unless ``overwrite``."""
     crf = pipeline.fold.crf
+    fields, arrays = crf_arrays(crf) if crf is not None else (None, {})
     document = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "versions": pipeline.versions,
+        "versions": pipeline.versions,
         "model_sha256": pipeline.model_sha256, "model_text": pipeline.model_text, "model_name": pipeline.model.name,
         "factor": pipeline.factor.name, "factor_values": pipeline.fold.values,
         "outlier_nats": repr(float(pipeline.fold.outlier_nats)),
         "settings": {**dataclasses.asdict(pipeline.settings), "outlier_nats": repr(float(pipeline.settings.outlier_nats))},
         "states": [[list(_joint_row(j)) for j in state] for state in pipeline.states],
         "trained_on": list(pipeline.trained_on),
-        "segmental": None if crf is None else {"w_obs": crf.w_obs, "w_seq": crf.w_seq, "w_dur": crf.w_dur,
-                                               "dense_transitions": not crf.transitions.is_sparse},
+        "segmental": fields,
     }
-    arrays: dict[str, np.ndarray] = {}
-    if crf is not None:
-        arrays = {"transition_src": crf.transitions.src, "transition_dst": crf.transitions.dst,
-                  "transition_weight": crf.transitions.weight, "start": crf.start, "end": crf.end,
-                  "max_duration": crf.max_duration}
-        if crf.duration_log_prob is not None:
-            arrays["duration_log_prob"] = crf.duration_log_prob
-    path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}-"))
-    staging.chmod(0o755)
-    (staging / "pipeline.json").write_text(json.dumps(document, indent=1))
-    np.savez(staging / "arrays.npz", **arrays)
-    if path.exists():
-        shutil.rmtree(path)
-    os.replace(staging, path)
-    return path
+    return write_folder(path, "assembly", document, arrays, overwrite)
 
 
 def load(path: str | Path) -> Pipeline:
     """Read a pipeline written by :func:`save` (module docstring for what it refuses). The
     factor must be registered (a custom factor's plugin imported) before loading."""
-    path = Path(path)
-    document_path = path / "pipeline.json"
-    try:
-        document = json.loads(document_path.read_text())
-    except FileNotFoundError:
-        raise PipelineError(f"{document_path}: no such file (is {path} a folder written by `factorasm fit`?)") from None
-    except json.JSONDecodeError as error:
-        raise PipelineError(f"{document_path}, line {error.lineno}: not JSON ({error.msg})") from None
-    if not isinstance(document, dict) or document.get("format") != FORMAT:
-        raise PipelineError(f"{document_path}: not a factorasm pipeline (format {document.get('format')!r}, "
-                            f"expected {FORMAT!r})" if isinstance(document, dict) else f"{document_path}: not a pipeline")
-    version = document.get("format_version")
-    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
-        raise PipelineError(f"{document_path}: format version {version!r}; this factorasm reads versions up to "
-                            f"{FORMAT_VERSION} (upgrade factorasm)")
+    document_path = Path(path) / "pipeline.json"
+    document = read_document(path, "assembly")
     try:
         text = document["model_text"]
         if hashlib.sha256(text.encode()).hexdigest() != document["model_sha256"]:
@@ -212,7 +173,10 @@ def load(path: str | Path) -> Pipeline:
                                          for joints in document["states"]))
         raw = document["settings"]
         settings = FoldSettings(**{**raw, "w_obs_grid": tuple(raw["w_obs_grid"]), "outlier_nats": float(raw["outlier_nats"])})
-        crf = None if document["segmental"] is None else _crf(path / "arrays.npz", document["segmental"], len(states))
+        crf = None
+        if document["segmental"] is not None:
+            arrays, arrays_path = read_arrays(path)
+            crf = crf_from_arrays(arrays, document["segmental"], len(states), arrays_path)
         fold = FittedFold(np.arange(len(states), dtype=np.intp), {k: float(v) for k, v in document["factor_values"].items()},
                           crf, float(document["outlier_nats"]))
         return Pipeline(model, text, factor, states, fold, settings, tuple(document["trained_on"]),
@@ -221,23 +185,6 @@ def load(path: str | Path) -> Pipeline:
         raise PipelineError(f"{document_path}: missing field {error.args[0]!r}") from None
     except (TypeError, ValueError, AttributeError) as error:  # a field of the wrong type or shape
         raise PipelineError(f"{document_path}: unreadable pipeline ({type(error).__name__}: {error})") from None
-
-
-def _crf(arrays_path: Path, weights: dict[str, object], num_states: int) -> SemiMarkovCRF:
-    try:
-        with np.load(arrays_path, allow_pickle=False) as arrays:
-            table = {name: arrays[name] for name in arrays.files}
-    except FileNotFoundError:
-        raise PipelineError(f"{arrays_path}: no such file") from None
-    needed = ("transition_src", "transition_dst", "transition_weight", "start", "end", "max_duration")
-    missing = [n for n in needed if n not in table]
-    if missing:
-        raise PipelineError(f"{arrays_path}: missing arrays {', '.join(missing)}")
-    sparse = Transitions.sparse(num_states, table["transition_src"], table["transition_dst"], table["transition_weight"])
-    transitions = Transitions.dense(sparse.to_dense()) if weights["dense_transitions"] else sparse
-    return SemiMarkovCRF(transitions, table["start"], table["end"], table["max_duration"],
-                         table.get("duration_log_prob"), w_obs=float(weights["w_obs"]),
-                         w_seq=float(weights["w_seq"]), w_dur=float(weights["w_dur"]))
 
 
 def _model_from_text(text: str, where: str) -> AssemblyModel:

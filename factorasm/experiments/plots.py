@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -54,27 +54,37 @@ def plot_segments(truth: NDArray[np.intp], predicted: NDArray[np.intp], out: str
     bars of coloured segments, as the paper's chair figure), each labelled ``s<index>`` with
     ``names[index]`` below it where given, and a caption that says so. Labels are
     candidate-state indices (``predictions/states.csv`` of the run)."""
-    pyplot = _pyplot()
-    scale = 1.0 / frame_rate_hz if frame_rate_hz else 1.0
-    states = np.unique(np.concatenate([truth, predicted]))
-    palette = "tab20" if len(states) <= 20 else "gist_ncar"  # every state of the figure its own colour
-    colours = pyplot.get_cmap(palette)(np.linspace(0, 1, max(len(states), 2), endpoint=palette != "tab20"))
-    colour = {int(s): colours[k] for k, s in enumerate(states)}
-    figure, axis = pyplot.subplots(figsize=(11, 2.7))
-    for row, (name, labels) in enumerate((("predicted", predicted), ("true", truth))):
-        for state, first, last in labels_to_segments(labels):
-            start, width = first * scale, (last - first + 1) * scale
-            axis.broken_barh([(start, width)], (row - 0.4, 0.8), facecolors=colour[int(state)], edgecolor="white")
-            if width >= 0.02 * len(labels) * scale:
-                label = f"s{int(state)}" + (f"\n{names[int(state)]}" if names is not None else "")
-                axis.text(start + width / 2, row, label, ha="center", va="center", fontsize=7)
-    axis.set_yticks([0, 1], ["predicted", "true"])
-    axis.set_xlabel("time (s)" if frame_rate_hz else "frame")
-    axis.set_xlim(0, len(truth) * scale)
-    axis.set_title(title, fontsize=9)
     legend = "s<k>: state k of predictions/states.csv (one colour per state)"
     if names is not None:
         legend += "; below it: its joints (j) and components (c)"
+    return plot_timelines({"true": truth, "predicted": predicted}, out, title, frame_rate_hz, names, legend)
+
+
+def plot_timelines(rows: Mapping[str, NDArray[np.intp]], out: str | Path, title: str = "",
+                   frame_rate_hz: float | None = None, names: Sequence[str] | None = None,
+                   legend: str = "s<k>: class k (one colour per class)") -> Path:
+    """Write a PNG of labelled timelines of one video, one bar of coloured segments per entry
+    of ``rows`` (name: (T,) labels), top to bottom in order, each segment labelled ``s<index>``
+    with ``names[index]`` below it where given and wide enough, and ``legend`` as a caption."""
+    pyplot = _pyplot()
+    scale = 1.0 / frame_rate_hz if frame_rate_hz else 1.0
+    states = np.unique(np.concatenate(list(rows.values())))
+    palette = "tab20" if len(states) <= 20 else "gist_ncar"  # every state of the figure its own colour
+    colours = pyplot.get_cmap(palette)(np.linspace(0, 1, max(len(states), 2), endpoint=palette != "tab20"))
+    colour = {int(s): colours[k] for k, s in enumerate(states)}
+    figure, axis = pyplot.subplots(figsize=(11, 1.1 + 0.8 * len(rows)))
+    length = max(len(labels) for labels in rows.values())
+    for row, labels in enumerate(list(rows.values())[::-1]):
+        for state, first, last in labels_to_segments(labels):
+            start, width = first * scale, (last - first + 1) * scale
+            axis.broken_barh([(start, width)], (row - 0.4, 0.8), facecolors=colour[int(state)], edgecolor="white")
+            if width >= 0.02 * length * scale:
+                label = f"s{int(state)}" + (f"\n{names[int(state)]}" if names is not None else "")
+                axis.text(start + width / 2, row, label, ha="center", va="center", fontsize=6)
+    axis.set_yticks(range(len(rows)), list(rows)[::-1])
+    axis.set_xlabel("time (s)" if frame_rate_hz else "frame")
+    axis.set_xlim(0, length * scale)
+    axis.set_title(title, fontsize=9)
     figure.text(0.01, 0.01, legend, fontsize=7, color="0.3", ha="left", va="bottom")
     return _save(figure, out)
 
