@@ -10,10 +10,12 @@ Three comparisons, each timed warm (one untimed call, then the best and the medi
   (T, S) float64 table; ``batch``: one batched log-partition call against a loop of single ones.
 * ``reference``: the plain O(T·D·S²) dynamic program (:mod:`benchmarks.reference_dp`) against
   the library on :func:`benchmarks.peer.peer_problem` at each (T, S, D) of ``reference_sizes``
-  and of the peer's sizes: both are exact, so log Z and the Viterbi score must agree (they are
-  checked); the ratio is what the library's recursion (the ``s'`` sum factored out of the ``d``
-  sum, sliding-window maxima and sums for uniform durations: O(T·S + T·E)) saves over the
-  textbook recursion, in numpy both.
+  and of the peer's sizes, with uniform durations (``"durations": "uniform"``) and with a
+  random (S, D) duration table (``"table"``): both are exact, so log Z and the Viterbi score
+  must agree (they are checked); the ratio is what the library's recursion (the ``s'`` sum
+  factored out of the ``d`` sum, sliding-window maxima and sums for uniform durations:
+  O(T·S + T·E); compiled O(T·D·S + T·E) windows for a table) saves over the textbook
+  recursion, which is numpy.
 * ``peer``: torch-struct's ``SemiMarkovCRF`` (Rush, ACL 2020 demos) at S=10, D=30 and each T of
   ``peer_sizes`` (until one fails or exceeds ``peer_timeout_s`` per call), each task in a fresh
   process (:func:`benchmarks.peer.time_torch_struct`). Its log-depth parallel scan does
@@ -24,6 +26,7 @@ Three comparisons, each timed warm (one untimed call, then the best and the medi
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import os
 import tracemalloc
@@ -61,8 +64,8 @@ def bench_decode(
     peer = _bench_peer(peer_sizes, peer_timeout_s, seed, repeats)
     sizes = list(dict.fromkeys([*map(tuple, reference_sizes),
                                 *((T, PEER_STATES, PEER_DURATION) for T in peer.pop("_completed", []))]))
-    result["reference"] = [_bench_reference(*size, seed, repeats) for size in sizes]
-    by_size = {(r["T"], r["S"], r["D"]): r for r in result["reference"]}
+    result["reference"] = [_bench_reference(*size, seed, repeats, table) for size in sizes for table in (False, True)]
+    by_size = {(r["T"], r["S"], r["D"]): r for r in result["reference"] if r["durations"] == "uniform"}
     for record in peer.get("completed", []):
         record.update(_peer_ratios(record, by_size[(record["T"], PEER_STATES, PEER_DURATION)], seed))
     result["peer"] = peer
@@ -141,9 +144,14 @@ def _bench_batch(crf: SemiMarkovCRF, scores: np.ndarray, batch: int, repeats: in
     }
 
 
-def _bench_reference(num_frames: int, num_states: int, max_duration: int, seed: int, repeats: int) -> dict[str, object]:
-    """The plain DP and the library on :func:`peer_problem` (T, S, D): times and agreement."""
+def _bench_reference(num_frames: int, num_states: int, max_duration: int, seed: int, repeats: int,
+                     table: bool) -> dict[str, object]:
+    """The plain DP and the library on :func:`peer_problem` (T, S, D), with a random (S, D)
+    duration table if ``table``: times and agreement."""
     crf, scores = peer_problem(num_frames, num_states, max_duration, seed)
+    if table:
+        durations = np.log(np.random.default_rng(seed).dirichlet(np.ones(max_duration), size=num_states))
+        crf = dataclasses.replace(crf, duration_log_prob=durations)
     timings, values = interleaved({
         "reference_log_partition": lambda: reference_dp(crf, scores, "log"),
         "reference_viterbi": lambda: reference_dp(crf, scores, "max"),
@@ -152,7 +160,7 @@ def _bench_reference(num_frames: int, num_states: int, max_duration: int, seed: 
     }, repeats)
     ours_best = crf.score(scores, values["ours_decode"])
     return {
-        "T": num_frames, "S": num_states, "D": max_duration,
+        "T": num_frames, "S": num_states, "D": max_duration, "durations": "table" if table else "uniform",
         **{f"{name}_s": _figures(timing) for name, timing in timings.items()},
         "log_partition_abs_difference": abs(values["reference_log_partition"].value - float(values["ours_log_partition"])),
         "viterbi_score_abs_difference": abs(values["reference_viterbi"].value - ours_best),

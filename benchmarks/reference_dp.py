@@ -48,7 +48,8 @@ class ReferenceResult(NamedTuple):
 
 def _weighted(weight: float, values: Array) -> Array:
     """``weight * values`` keeping ``-inf`` as ``-inf`` (``0 * -inf`` would be NaN)."""
-    return np.where(np.isneginf(values), -np.inf, weight * values)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isneginf(values), -np.inf, weight * values)
 
 
 def _log_sum_exp(values: Array, axis: tuple[int, ...]) -> Array:

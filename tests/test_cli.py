@@ -66,7 +66,7 @@ def test_bench_decode_prints_times_memory_and_the_reference_dp(capsys):
             assert figures[f"{method}_peak_mb"] >= 0
     assert result["batch"]["frames_each"] == 12 and result["batch"]["max_abs_difference"] < 1e-9
     sizes = [(r["T"], r["S"], r["D"]) for r in result["reference"]]
-    assert sizes[0] == (20, 3, 4)
+    assert sizes[:2] == [(20, 3, 4)] * 2 and [r["durations"] for r in result["reference"][:2]] == ["uniform", "table"]
     for record in result["reference"]:
         assert record["log_partition_abs_difference"] < 1e-9 and record["viterbi_score_abs_difference"] < 1e-9
         assert record["same_segmentation"] is True and record["reference_over_ours_log_partition"] > 0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from factorasm.errors import SegmentalInputError
-from factorasm.segmental import DURATION_FAMILIES, SemiMarkovCRF, fit_duration_log_prob
+from factorasm.segmental import DURATION_FAMILIES, fit_crf, fit_duration_log_prob
 
 
 def moments(log_prob: np.ndarray) -> tuple[float, float]:
@@ -60,10 +60,10 @@ def test_an_unseen_state_borrows_the_pooled_lengths():
 def test_fit_crf_takes_a_family_or_none():
     sequences = [np.array([0] * 5 + [1] * 3 + [2] * 7), np.array([0] * 4 + [1] * 2 + [2] * 9)]
     for family in DURATION_FAMILIES:
-        crf = SemiMarkovCRF.fit(sequences, 3, max_duration=12, durations=family)
+        crf = fit_crf(sequences, 3, max_duration=12, durations=family)
         assert crf.duration_log_prob.shape == (3, 12)
         assert crf.decode(np.zeros((15, 3))).tolist()[0] == 0
-    assert SemiMarkovCRF.fit(sequences, 3, durations=None).duration_log_prob is None
+    assert fit_crf(sequences, 3, durations=None).duration_log_prob is None
 
 
 def test_bad_duration_input_names_the_choices():
@@ -76,4 +76,4 @@ def test_bad_duration_input_names_the_choices():
     with pytest.raises(SegmentalInputError, match="2 states of lengths for 1 bounds"):
         fit_duration_log_prob([[1], [2]], [3], "poisson")
     with pytest.raises(SegmentalInputError, match="choose one of"):
-        SemiMarkovCRF.fit([np.array([0, 1])], 2, durations="gamma")
+        fit_crf([np.array([0, 1])], 2, durations="gamma")

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from factorasm.errors import SegmentalInputError
-from factorasm.segmental import SemiMarkovCRF, labels_to_segments, segments_to_labels
+from factorasm.segmental import Posterior, SemiMarkovCRF, labels_to_segments, segments_to_labels
 from factorasm.segmental.learning import (
     conditional_log_likelihood,
     fit_weights,
@@ -87,8 +87,8 @@ def test_posterior_samples_follow_the_enumerated_distribution():
         if np.isfinite(value):
             labellings[tuple(states)] = value
     log_z = np.logaddexp.reduce(list(labellings.values()))
-    samples = crf.posterior(scores).sample(10_000, seed=0)
-    assert samples == crf.posterior(scores).sample(10_000, seed=0)  # seeded
+    samples = Posterior(crf, scores).sample(10_000, seed=0)
+    assert samples == Posterior(crf, scores).sample(10_000, seed=0)  # seeded
     counts: dict[tuple[int, ...], int] = {}
     for segments in samples:
         key = tuple(segments_to_labels(segments).tolist())
@@ -101,7 +101,7 @@ def test_posterior_samples_follow_the_enumerated_distribution():
 
 def _sampled_data(crf: SemiMarkovCRF, score_arrays, seed: int):
     rng = np.random.default_rng(seed)
-    return [segments_to_labels(crf.posterior(x).sample(1, rng)[0]) for x in score_arrays]
+    return [segments_to_labels(Posterior(crf, x).sample(1, rng)[0]) for x in score_arrays]
 
 
 def test_cll_learning_recovers_the_weights_that_generated_the_labels():

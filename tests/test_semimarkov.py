@@ -11,7 +11,16 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 
 from factorasm.errors import SegmentalInputError
-from factorasm.segmental import Segment, SemiMarkovCRF, Transitions, labels_to_segments, segments_to_labels
+from factorasm.segmental import (
+    Posterior,
+    Segment,
+    SemiMarkovCRF,
+    Transitions,
+    fit_crf,
+    labels_to_segments,
+    marginals,
+    segments_to_labels,
+)
 from factorasm.segmental.semiring import MaxSemiring
 
 
@@ -75,12 +84,12 @@ def test_decode_log_partition_and_marginals_equal_enumeration(problem):
             frames[first:last + 1, state] += p
             starts[first, state] += p
             ends[last, state] += p
-    marginals = crf.posterior(scores).marginals()
-    np.testing.assert_allclose(crf.marginals(scores), frames, atol=1e-9)
-    np.testing.assert_allclose(marginals.frames, frames, atol=1e-9)
-    np.testing.assert_allclose(marginals.starts, starts, atol=1e-9)
-    np.testing.assert_allclose(marginals.ends, ends, atol=1e-9)
-    assert marginals.log_partition == pytest.approx(log_z, abs=1e-9)
+    every = Posterior(crf, scores).marginals()
+    np.testing.assert_allclose(marginals(crf, scores), frames, atol=1e-9)
+    np.testing.assert_allclose(every.frames, frames, atol=1e-9)
+    np.testing.assert_allclose(every.starts, starts, atol=1e-9)
+    np.testing.assert_allclose(every.ends, ends, atol=1e-9)
+    assert every.log_partition == pytest.approx(log_z, abs=1e-9)
 
 
 @given(problems())
@@ -90,7 +99,7 @@ def test_segment_and_pair_posteriors_and_expected_terms_equal_enumeration(proble
     values = np.array([crf.score(scores, segments) for segments in labellings])
     if not np.isfinite(values).any():
         with pytest.raises(SegmentalInputError, match="impossible"):
-            crf.posterior(scores)
+            Posterior(crf, scores)
         return
     probabilities = np.exp(values - logsumexp(values))
     edges = list(zip(crf.transitions.src.tolist(), crf.transitions.dst.tolist()))
@@ -105,7 +114,7 @@ def test_segment_and_pair_posteriors_and_expected_terms_equal_enumeration(proble
         for a, b in itertools.pairwise(segments):
             counts[edges.index((a.state, b.state))] += p
         expected += p * np.array(unweighted_terms(crf, scores, segments))
-    posterior = crf.posterior(scores)
+    posterior = Posterior(crf, scores)
     every = [Segment(s, b, e) for s in range(crf.num_states) for b in range(scores.shape[0])
              for e in range(b, scores.shape[0])]
     truth = np.array([segment_p.get(segment, 0.0) for segment in every])
@@ -144,10 +153,10 @@ def test_a_padded_batch_gives_each_sequence_its_own_results(problem_list, garbag
     decoded = crf.decode_segments(batch, lengths)
     for scores, path in zip(sequences, decoded):
         assert crf.score(scores, path) == pytest.approx(crf.score(scores, crf.decode_segments(scores)), abs=1e-9)
-    marginals = crf.marginals(batch, lengths)
+    frames = marginals(crf, batch, lengths)
     for item, scores in enumerate(sequences):
-        np.testing.assert_allclose(marginals[item, :len(scores)], crf.marginals(scores), atol=1e-9)
-        assert not marginals[item, len(scores):].any()
+        np.testing.assert_allclose(frames[item, :len(scores)], marginals(crf, scores), atol=1e-9)
+        assert not frames[item, len(scores):].any()
 
 
 @given(problems(), st.data())
@@ -182,10 +191,10 @@ def test_long_sequences_stay_finite_and_normalised():
         matrix[s, [k for k in range(num_states) if k != s]] = weights[s]
     crf = SemiMarkovCRF(matrix, np.zeros(num_states), np.zeros(num_states), 40)
     scores = rng.normal(size=(num_frames, num_states)) * 3
-    marginals = crf.posterior(scores).marginals()
-    assert np.isfinite(marginals.log_partition)
-    np.testing.assert_allclose(marginals.frames.sum(axis=1), 1.0, atol=1e-8)
-    assert marginals.frames.min() > -1e-9
+    every = Posterior(crf, scores).marginals()
+    assert np.isfinite(every.log_partition)
+    np.testing.assert_allclose(every.frames.sum(axis=1), 1.0, atol=1e-8)
+    assert every.frames.min() > -1e-9
     labels = crf.decode(scores)
     assert labels.shape == (num_frames,)
     assert max(seg.end - seg.start + 1 for seg in labels_to_segments(labels)) <= 40
@@ -193,7 +202,7 @@ def test_long_sequences_stay_finite_and_normalised():
 
 def test_fit_counts_segments_not_frames():
     sequences = [np.array([0, 0, 0, 1, 1, 2, 2, 2]), np.array([0, 0, 1, 1, 1, 2])]
-    crf = SemiMarkovCRF.fit(sequences, 3, max_duration=[3, 3, 3], end="counted")
+    crf = fit_crf(sequences, 3, max_duration=[3, 3, 3], end="counted")
     dense = crf.transitions.to_dense()
     assert dense[0, 1] == 0.0 and dense[1, 2] == 0.0  # log 1: 0 -> 1 -> 2 always
     assert np.isneginf(dense[0, 2]) and np.isneginf(np.diag(dense)).all()
@@ -204,7 +213,7 @@ def test_fit_counts_segments_not_frames():
     # With flat scores only the sequence model speaks: 0 -> 1 -> 2 over 8 frames, durations
     # (3, 2, 3) or (2, 3, 3) (each (2/5)^3) beat (3, 3, 2) ((2/5)^2 * 1/5).
     assert crf.decode(np.zeros((8, 3))).tolist() in ([0, 0, 0, 1, 1, 2, 2, 2], [0, 0, 1, 1, 1, 2, 2, 2])
-    smoothed = SemiMarkovCRF.fit(sequences, 3, max_duration=3, transition_smoothing=1.0)
+    smoothed = fit_crf(sequences, 3, max_duration=3, transition_smoothing=1.0)
     np.testing.assert_allclose(np.exp(smoothed.transitions.to_dense()[0]), [0, 3 / 4, 1 / 4])
 
 
@@ -250,9 +259,9 @@ def test_transitions_that_rule_out_every_path_name_the_frame():
 
 
 @pytest.mark.parametrize("sparse", [False, True])
-def test_blocked_windows_equal_the_direct_windows(sparse):
-    """Uniform durations take the O(S)-a-step blocked path; a zero duration table the direct
-    O(D*S) one. Same model, so same tables, on a long problem with impossible frames."""
+def test_blocked_windows_equal_the_table_windows(sparse):
+    """Uniform durations take the O(S)-a-step blocked path; a zero duration table the compiled
+    O(D*S) table windows. Same model, so same tables, on a long problem with impossible frames."""
     rng = np.random.default_rng(7)
     num_states, num_frames = 5, 300
     weights = rng.normal(size=(num_states, num_states))
@@ -266,12 +275,12 @@ def test_blocked_windows_equal_the_direct_windows(sparse):
     scores = rng.normal(size=(num_frames, num_states))
     scores[rng.random(scores.shape) < 0.05] = -np.inf
     blocked = SemiMarkovCRF(transitions, np.zeros(num_states), np.zeros(num_states), bounds)
-    direct = SemiMarkovCRF(transitions, np.zeros(num_states), np.zeros(num_states), bounds,
-                           np.zeros((num_states, 12)))
-    assert blocked.log_partition(scores) == pytest.approx(direct.log_partition(scores), rel=1e-12)
-    np.testing.assert_allclose(blocked.marginals(scores), direct.marginals(scores), atol=1e-10)
+    table = SemiMarkovCRF(transitions, np.zeros(num_states), np.zeros(num_states), bounds,
+                          np.zeros((num_states, 12)))
+    assert blocked.log_partition(scores) == pytest.approx(table.log_partition(scores), rel=1e-12)
+    np.testing.assert_allclose(marginals(blocked, scores), marginals(table, scores), atol=1e-10)
     assert blocked.score(scores, blocked.decode_segments(scores)) == pytest.approx(
-        direct.score(scores, direct.decode_segments(scores)), rel=1e-12)
+        table.score(scores, table.decode_segments(scores)), rel=1e-12)
 
 
 def test_fitted_defaults_let_a_recording_stop_mid_assembly_and_a_segment_outlast_training():
@@ -280,22 +289,22 @@ def test_fitted_defaults_let_a_recording_stop_mid_assembly_and_a_segment_outlast
     (with the paper's counted end priors it decodes wrongly; with each state's longest segment
     as its bound it cannot decode at all)."""
     training = [np.repeat([0, 1, 2], [6, 5, 6]), np.repeat([0, 1, 2], [5, 6, 5])]
-    crf = SemiMarkovCRF.fit(training, 3)
+    crf = fit_crf(training, 3)
     stops = np.full((10, 3), -5.0)
     stops[:5, 0] = stops[5:, 1] = 0.0
     assert crf.decode(stops).tolist() == [0] * 5 + [1] * 5
-    assert SemiMarkovCRF.fit(training, 3, end="counted").decode(stops)[-1] == 2
+    assert fit_crf(training, 3, end="counted").decode(stops)[-1] == 2
     long = np.full((24, 3), -5.0)
     long[:6, 0] = long[6:18, 1] = long[18:, 2] = 0.0
     expected = [Segment(0, 0, 5), Segment(1, 6, 17), Segment(2, 18, 23)]
     assert labels_to_segments(crf.decode(long)) == expected
-    tight = SemiMarkovCRF.fit(training, 3, max_duration=[6, 6, 6])  # the old default: each state's longest
+    tight = fit_crf(training, 3, max_duration=[6, 6, 6])  # the old default: each state's longest
     with pytest.raises(SegmentalInputError, match="every labelling is impossible"):
         tight.decode(long)
     with pytest.raises(SegmentalInputError, match="end must be one of counted, any"):
-        SemiMarkovCRF.fit(training, 3, end="last")
+        fit_crf(training, 3, end="last")
     with pytest.raises(TypeError, match="fit"):
-        SemiMarkovCRF.fit(training, 3, w_ob=2.0)
+        fit_crf(training, 3, w_ob=2.0)
 
 
 def test_the_model_is_frozen_so_its_cached_transitions_cannot_go_stale():
@@ -304,7 +313,7 @@ def test_the_model_is_frozen_so_its_cached_transitions_cannot_go_stale():
     built with the new weight, and a negative weight is refused there too."""
     import dataclasses
 
-    crf = SemiMarkovCRF.fit([np.repeat([0, 1, 2], [3, 2, 3])], 3, transition_smoothing=1.0)
+    crf = fit_crf([np.repeat([0, 1, 2], [3, 2, 3])], 3, transition_smoothing=1.0)
     scores = np.random.default_rng(0).normal(size=(9, 3))
     with pytest.raises(dataclasses.FrozenInstanceError):
         crf.w_seq = 3.0

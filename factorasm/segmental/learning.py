@@ -29,6 +29,7 @@ import torch
 from numpy.typing import ArrayLike
 
 from factorasm.errors import SegmentalInputError
+from factorasm.segmental.posterior import Posterior
 from factorasm.segmental.segments import labels_to_segments
 from factorasm.segmental.semimarkov import SemiMarkovCRF
 
@@ -45,7 +46,7 @@ class _LogPartition(torch.autograd.Function):
         model = crf.with_weights(*weights.detach().tolist())
         if not any(ctx.needs_input_grad[:2]):  # no gradient wanted: the forward pass alone
             return torch.as_tensor(np.atleast_1d(model.log_partition(scores.detach().numpy(), lengths)))
-        posterior = model.posterior(scores.detach().numpy(), lengths)
+        posterior = Posterior(model, scores.detach().numpy(), lengths)
         ctx.save_for_backward(torch.from_numpy(model.w_obs * posterior.frames()),
                               torch.from_numpy(posterior.expected_terms()))
         return torch.from_numpy(posterior.log_partition.copy())

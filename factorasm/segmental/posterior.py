@@ -16,31 +16,53 @@ the time-reversed model (see ``SemiMarkovCRF.reversed``),
 These are the gradients of log Z: ``d log Z / d x[t, s] = w_obs P(frame t in s)`` and
 ``d log Z / d w`` is the posterior expectation of the term that ``w`` weighs
 (:meth:`Posterior.expected_terms`), which is what ``factorasm.segmental.learning`` backpropagates.
+
+Entry points: ``Posterior(crf, log_scores, lengths)`` for everything above and
+``marginals(crf, log_scores, lengths)`` for the frame marginals alone. This module builds on
+:mod:`factorasm.segmental.semimarkov` (the recursion), which never imports it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from factorasm.errors import SegmentalInputError
 from factorasm.segmental.segments import Segment
-from factorasm.segmental.semimarkov import Batch, Marginals, SemiMarkovCRF, weighted
+from factorasm.segmental.semimarkov import Batch, SemiMarkovCRF, weighted
 from factorasm.segmental.semiring import Array, LogSemiring
 
 _CHUNK_ELEMENTS = 1 << 22
 """Largest temporary of the chunked pair sums (about 32 MB of float64)."""
 
 
-class Posterior:
-    """Forward and backward tables of one batch, and the posteriors they give.
+class Marginals(NamedTuple):
+    """Posterior marginals under the CRF, (T, S) for one sequence, (B, T, S) for a batch
+    (zero past each length).
 
-    Built by :meth:`SemiMarkovCRF.posterior`; raises :class:`SegmentalInputError` when a
-    sequence has no possible labelling. Arrays are (B, T, S), zero past each sequence's length.
+    ``frames[t, s]``: P(frame t is in state s), rows sum to 1; ``starts[t, s]`` /
+    ``ends[t, s]``: P(a segment of state s starts / ends at frame t); ``log_partition``: log Z.
     """
 
-    def __init__(self, crf: SemiMarkovCRF, batch: Batch) -> None:
+    frames: Array
+    starts: Array
+    ends: Array
+    log_partition: float | Array
+
+
+class Posterior:
+    """Forward and backward tables of ``crf`` on one (T, S) array or a (B, T, S) batch with
+    ``lengths`` (B,), and every exact posterior quantity they give.
+
+    Raises :class:`SegmentalInputError` when a sequence has no possible labelling. Arrays are
+    (B, T, S) (B = 1 for one sequence), zero past each sequence's length.
+    """
+
+    def __init__(self, crf: SemiMarkovCRF, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> None:
+        batch = crf.check_scores(log_scores, lengths)
         self.crf, self.batch = crf, batch
         self.tables = crf.forward(batch, LogSemiring)
         crf.check_alive(self.tables, batch)
@@ -57,8 +79,7 @@ class Posterior:
 
     def _probability(self, log_values: Array) -> Array:
         """exp(log_values - log Z) on valid frames, 0 elsewhere, for (B, T, S) log values."""
-        probability = np.exp(log_values - self.log_partition[:, None, None])
-        return np.where(self.valid[:, :, None], probability, 0.0)
+        return np.exp(np.where(self.valid[:, :, None], log_values - self.log_partition[:, None, None], -np.inf))
 
     def starts(self) -> Array:
         """(B, T, S): P(a segment of s starts at t) (computed once; do not modify)."""
@@ -140,7 +161,7 @@ class Posterior:
             pair = (self.tables.end[:, lo:hi, src] + transitions.weight + self.from_start[:, lo + 1:hi + 1, dst]
                     - self.log_partition[:, None, None])
             inside = self.valid[:, lo + 1:hi + 1, None]
-            counts += np.where(inside, np.exp(pair), 0.0).sum(axis=1)
+            counts += np.exp(np.where(inside, pair, -np.inf)).sum(axis=1)
         return counts
 
     def expected_terms(self) -> Array:
@@ -180,10 +201,17 @@ class Posterior:
             inside = self.valid[:, ends, None] & allowed[None, None, :]
             if blocked is not None:
                 inside = inside & (blocked[:, ends + 1] == blocked[:, ends - duration + 1])
-            probability = np.where(inside, np.exp(log_p), 0.0)
+            probability = np.exp(np.where(inside, log_p, -np.inf))
             total += _expect(probability.reshape(size, -1), np.broadcast_to(
                 log_prob[:, duration - 1], probability.shape).reshape(size, -1))
         return total
+
+
+def marginals(crf: SemiMarkovCRF, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> Array:
+    """(T, S) exact posterior P(frame t is in state s), rows summing to 1 ((B, T, S) for a
+    batch, zero past each length). :meth:`Posterior.marginals` adds segment starts and ends."""
+    posterior = Posterior(crf, log_scores, lengths)
+    return posterior.frames() if posterior.batch.batched else posterior.frames()[0]
 
 
 def _draw(rng: np.random.Generator, choices: np.ndarray, log_weights: Array) -> int:

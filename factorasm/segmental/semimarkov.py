@@ -14,13 +14,20 @@ written once and run in the log semiring (log-partition) or the max semiring (Vi
     enter[t, s]  = (+)_{s'} end[t-1, s'] (x) w_seq A[s', s]     (enter[0] = w_seq pi_start)
     log Z        = (+)_s end[T-1, s] (x) w_seq pi_end[s]
 
-Time O(T * S + T * E) with uniform durations (van Herk windows, see ``windows``), O(T * D * S
-+ T * E) with a duration table, for E allowed transitions; memory O(T * S): the tables above,
-never a T x D x S array and no back-pointer tables (the Viterbi path is recovered by
-recomputing the arg-max of the cells on the path, O(M * (D + S)) for M segments). A batch of B
-sequences of different lengths runs through the same Python loop, one (B, S) row a step. The
-backward tables are the forward ones of the time-reversed problem (transposed transitions,
-start and end swapped), which gives the exact posteriors in :mod:`factorasm.segmental.posterior`.
+Time O(T * S + T * E) with uniform durations (van Herk windows), O(T * D * S + T * E) with a
+duration table (compiled windows, in scaled exponential space for the log semiring; see
+:mod:`~factorasm.segmental.windows`), for E allowed transitions, whose product each semiring
+supplies (:mod:`~factorasm.segmental.semiring`); memory O(T * S): the tables above, never a
+T x D x S array and no back-pointer tables (the Viterbi path is recovered by recomputing the
+arg-max of the cells on the path, O(M * (D + S)) for M segments). A batch of B sequences of
+different lengths runs through the same loop, one (B, S) row a step. The backward tables are
+the forward ones of the time-reversed problem (transposed transitions, start and end swapped).
+
+This module is the bottom of the segmental layer's model code: the recursion and its result
+types. The exact posteriors built on it are in :mod:`factorasm.segmental.posterior`
+(:class:`~factorasm.segmental.posterior.Posterior`, :func:`~factorasm.segmental.posterior.marginals`),
+estimation from labels in :mod:`factorasm.segmental.fitting` (``fit_crf``) and weight learning
+in :mod:`factorasm.segmental.learning`; they import this module, never the reverse.
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from factorasm.errors import SegmentalInputError
 from factorasm.segmental.segments import Segment, segments_to_labels
 from factorasm.segmental.semiring import Array, LogSemiring, MaxSemiring, Semiring
 from factorasm.segmental.transitions import Transitions
-from factorasm.segmental.windows import MAX_BLOCK_GROUPS, BlockedWindows, DirectWindows
+from factorasm.segmental.windows import MAX_BLOCK_GROUPS, BlockedWindows, table_windows
 
 IntArray = NDArray[np.intp]
 
@@ -66,20 +73,6 @@ class ForwardTables(NamedTuple):
     impossible: NDArray[np.bool_] | None
 
 
-class Marginals(NamedTuple):
-    """Posterior marginals under the CRF, (T, S) for one sequence, (B, T, S) for a batch
-    (zero past each length).
-
-    ``frames[t, s]``: P(frame t is in state s), rows sum to 1; ``starts[t, s]`` /
-    ``ends[t, s]``: P(a segment of state s starts / ends at frame t); ``log_partition``: log Z.
-    """
-
-    frames: Array
-    starts: Array
-    ends: Array
-    log_partition: float | Array
-
-
 @dataclass(frozen=True)
 class SemiMarkovCRF:
     """Semi-Markov CRF over ``S`` states (see the module docstring for the score).
@@ -100,9 +93,12 @@ class SemiMarkovCRF:
         the duration term (the paper's W_obs and W_seq; ``w_dur`` extends it).
 
     Every inference method takes one (T, S) array, or a (B, T, S) batch with ``lengths`` (B,)
-    (default: all T); batch results are per sequence. The model is frozen (it caches the
-    ``w_seq``-scaled transitions): :meth:`with_weights` or ``dataclasses.replace`` makes a
-    changed copy, validated like a new one.
+    (default: all T); batch results are per sequence. Posteriors are
+    :class:`~factorasm.segmental.posterior.Posterior` ``(crf, log_scores)`` and
+    :func:`~factorasm.segmental.posterior.marginals`; :func:`~factorasm.segmental.fitting.fit_crf`
+    estimates a model from labels. The model is frozen (it caches the ``w_seq``-scaled
+    transitions): :meth:`with_weights` or ``dataclasses.replace`` makes a changed copy,
+    validated like a new one.
     """
 
     transitions: Transitions
@@ -146,20 +142,6 @@ class SemiMarkovCRF:
                 raise SegmentalInputError(f"{name} must be finite and >= 0, got {value}")
             object.__setattr__(self, name, value)
         object.__setattr__(self, "_scaled_transitions", self.transitions.scaled(self.w_seq))
-
-    @classmethod
-    def fit(
-        cls, label_sequences: Sequence[ArrayLike], num_states: int, max_duration: int | ArrayLike | None = None,
-        transition_smoothing: float = 0.0, durations: str | None = "histogram", duration_smoothing: float = 1.0,
-        allowed: NDArray[np.bool_] | None = None, start: str = "counted", end: str = "any",
-        w_obs: float = 1.0, w_seq: float = 1.0, w_dur: float = 1.0,
-    ) -> SemiMarkovCRF:
-        """Estimate a CRF from labelled frame sequences; see :func:`~factorasm.segmental.fitting.fit_crf`
-        (the same arguments)."""
-        from factorasm.segmental.fitting import fit_crf
-
-        return fit_crf(label_sequences, num_states, max_duration, transition_smoothing, durations,
-                       duration_smoothing, allowed, start, end, w_obs, w_seq, w_dur)
 
     @property
     def num_states(self) -> int:
@@ -222,19 +204,6 @@ class SemiMarkovCRF:
             total += weighted(self.w_seq, self.start[state] if m == 0 else dense[segments[m - 1].state, state])
         return float(total + weighted(self.w_seq, self.end)[segments[-1].state])
 
-    def posterior(self, log_scores: ArrayLike, lengths: ArrayLike | None = None):  # -> Posterior
-        """Forward and backward tables, from which every exact posterior quantity follows
-        (see :class:`~factorasm.segmental.posterior.Posterior`)."""
-        from factorasm.segmental.posterior import Posterior
-
-        return Posterior(self, self.check_scores(log_scores, lengths))
-
-    def marginals(self, log_scores: ArrayLike, lengths: ArrayLike | None = None) -> Array:
-        """(T, S) exact posterior P(frame t is in state s), rows summing to 1 ((B, T, S) for a
-        batch, zero past each length). ``posterior(...).marginals()`` adds segment starts and ends."""
-        frames = self.posterior(log_scores, lengths).frames()
-        return frames if np.asarray(log_scores).ndim == 3 else frames[0]
-
     def reversed(self) -> SemiMarkovCRF:
         """The same model read backwards in time: transposed transitions, start and end swapped."""
         return SemiMarkovCRF(
@@ -269,7 +238,7 @@ class SemiMarkovCRF:
         values = np.empty_like(segment_scores)
         values[0] = weighted(self.w_seq, self.start) + segment_scores[0]
         for m in range(1, len(boundaries)):
-            values[m] = self._scaled_transitions.step(MaxSemiring, values[m - 1][None])[0] + segment_scores[m]
+            values[m] = MaxSemiring.matmul(values[m - 1][None], self._scaled_transitions)[0] + segment_scores[m]
         final = values[-1] + weighted(self.w_seq, self.end)
         if not np.isfinite(final).any():
             raise SegmentalInputError("no state sequence is possible for these segments")
@@ -298,9 +267,9 @@ class SemiMarkovCRF:
         window = (
             BlockedWindows(semiring, opened, self.max_duration)
             if self.duration_log_prob is None and len(np.unique(self.max_duration)) <= MAX_BLOCK_GROUPS
-            else DirectWindows(semiring, opened, self.duration_table(longest))
+            else table_windows(semiring, opened, self.duration_table(longest), self.max_duration)
         )
-        step = self._scaled_transitions.step
+        transitions = self._scaled_transitions
         for t in range(num_frames):
             np.subtract(enter[:, t], cumulative[:, t], out=opened[:, t])
             window.push(t)
@@ -311,7 +280,7 @@ class SemiMarkovCRF:
                 window.cut(mask)
             np.add(window.reduce(t), cumulative[:, t + 1], out=end[:, t])
             if t + 1 < num_frames:
-                enter[:, t + 1] = step(semiring, end[:, t])
+                enter[:, t + 1] = semiring.matmul(end[:, t], transitions)
         last = end[np.arange(size), lengths - 1]
         total = semiring.sum(last + weighted(self.w_seq, self.end)[None], axis=1)
         return ForwardTables(enter, end, total, cumulative, impossible if any_impossible.any() else None)
@@ -410,7 +379,8 @@ class SemiMarkovCRF:
 def weighted(weight: float, values: ArrayLike) -> Array:
     """``weight * values`` with ``-inf`` kept ``-inf`` (also for weight 0, where 0 * -inf is NaN)."""
     values = np.asarray(values, dtype=np.float64)
-    return np.where(np.isneginf(values), -np.inf, weight * values)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isneginf(values), -np.inf, weight * values)
 
 
 def _vector(values: ArrayLike, size: int, name: str) -> Array:

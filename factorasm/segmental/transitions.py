@@ -1,31 +1,27 @@
 """Segment-to-segment transition log-probabilities, dense or sparse.
 
 Assembly states move one action at a time, so a state has few successors; a sparse edge list
-makes the transition step O(E) instead of O(S^2). Either way the step is
+makes the transition product O(E) instead of O(S^2). Either way the product is
 
     beta[b, s] = (+)_{s'} alpha[b, s'] (x) w[s', s]
 
-in the caller's semiring, for a batch of B rows, with ``w = -inf`` for impossible moves.
+in the caller's semiring, for a batch of B rows, with ``w = -inf`` for impossible moves. The
+semiring owns it (``semiring.matmul(alpha, transitions)``, see
+:mod:`factorasm.segmental.semiring`); a :class:`Transitions` supplies the primitives it
+composes: the dense matrix or the edges grouped by destination (CSR), the column maxima ``c``,
+and the product with ``exp(w - c)`` (BLAS for the dense path, compiled over the edges for the
+sparse one).
 Self-transitions are not allowed (a segment is a maximal run of one state).
-
-The log step is a matrix product in scaled exponential space,
-``beta = m + c + log(exp(alpha - m) @ exp(w - c))`` with ``m`` the row maximum of ``alpha`` and
-``c`` the column maximum of ``w``: one BLAS (or sparse) product instead of S^2 exponentials.
-Where the product is below ``_TINY`` although some predecessor is alive, terms may have
-underflowed, and those cells are recomputed exactly by log-sum-exp; above it, the dropped
-terms are below 1e-308 each, a relative error under ``S * 1e-28``.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse
 from numpy.typing import ArrayLike, NDArray
 
 from factorasm.errors import SegmentalInputError
-from factorasm.segmental.semiring import Array, LogSemiring, MaxSemiring, Semiring
-
-_TINY = 1e-280
+from factorasm.segmental import kernels
+from factorasm.segmental.kernels import Array
 
 
 class Transitions:
@@ -42,19 +38,19 @@ class Transitions:
         order = np.lexsort((src, dst))
         self.num_states = num_states
         self.src, self.dst, self.weight = src[order], dst[order], weight[order]
-        self._dense = dense_matrix
+        self._dense = None if dense_matrix is None else np.ascontiguousarray(dense_matrix)
         self._ptr = np.searchsorted(self.dst, np.arange(num_states + 1))
-        self._has_incoming = np.diff(self._ptr) > 0
-        self._group_starts = self._ptr[:-1][self._has_incoming]
-        # Column maxima c[s] (0 where nothing enters) and exp(w - c) as a sparse (to, from) matrix.
+        # Column maxima c[s] (0 where nothing enters) and exp(w - c), per edge and, for the
+        # dense path, as an (S_from, S_to) matrix for BLAS.
         self._column_peak = np.zeros(num_states)
+        has_incoming = np.diff(self._ptr) > 0
         if self.src.size:
-            self._column_peak[self._has_incoming] = np.maximum.reduceat(self.weight, self._group_starts)
-        shape = (num_states, num_states)
-        exp_to_from = scipy.sparse.csr_array(
-            (np.exp(self.weight - self._column_peak[self.dst]), (self.dst, self.src)), shape=shape)
-        self._exp_to_from = exp_to_from if self.is_sparse else exp_to_from.toarray()
-        self._adjacency_to_from = scipy.sparse.csr_array((np.ones(self.src.size), (self.dst, self.src)), shape=shape)
+            self._column_peak[has_incoming] = np.maximum.reduceat(self.weight, self._ptr[:-1][has_incoming])
+        self._exp_weight = np.exp(self.weight - self._column_peak[self.dst])
+        self._exp_from_to = None
+        if not self.is_sparse:
+            self._exp_from_to = np.zeros((num_states, num_states))
+            self._exp_from_to[self.src, self.dst] = self._exp_weight
 
     @classmethod
     def dense(cls, matrix: ArrayLike) -> Transitions:
@@ -112,33 +108,26 @@ class Transitions:
         """Whether the edge-list path is used (fewer than a quarter of all pairs present)."""
         return self._dense is None or self.src.size < self.num_states**2 / 4
 
-    def step(self, semiring: Semiring, alpha: Array) -> Array:
-        """``beta[b, s] = (+)_{s'} alpha[b, s'] (x) w[s', s]`` for a (B, S) ``alpha``."""
-        if semiring is LogSemiring:
-            return self._log_step(alpha)
-        if semiring is not MaxSemiring:
-            raise TypeError(f"unknown semiring {semiring!r}")
-        if not self.is_sparse:
-            return np.max(alpha[:, :, None] + self._dense[None], axis=1)
-        beta = np.full(alpha.shape, -np.inf)
-        if self.src.size:
-            beta[:, self._has_incoming] = np.maximum.reduceat(alpha[:, self.src] + self.weight, self._group_starts, axis=1)
-        return beta
+    @property
+    def dense_weights(self) -> Array | None:
+        """The (S, S) matrix when the dense path is used (see :attr:`is_sparse`), else None."""
+        return None if self.is_sparse else self._dense
 
-    def _log_step(self, alpha: Array) -> Array:
-        peak = np.max(alpha, axis=1, keepdims=True)
-        peak = np.where(np.isfinite(peak), peak, 0.0)
-        product = (self._exp_to_from @ np.exp(alpha - peak).T).T
-        beta = np.full(alpha.shape, -np.inf)
-        fine = product >= _TINY
-        with np.errstate(divide="ignore"):
-            beta[fine] = (np.log(product) + peak + self._column_peak)[fine]
-        if fine.all():
-            return beta
-        suspect = ~fine & ((self._adjacency_to_from @ np.isfinite(alpha).T.astype(np.float64)).T > 0)
-        for b, s in zip(*np.nonzero(suspect)):
-            beta[b, s] = LogSemiring.sum(self.predecessor_values(alpha[b], s)[1], axis=0)
-        return beta
+    @property
+    def column_peak(self) -> Array:
+        """(S,) ``c[s] = max_{s'} w[s', s]``, 0 where nothing enters ``s``."""
+        return self._column_peak
+
+    @property
+    def incoming(self) -> tuple[NDArray[np.intp], NDArray[np.intp], Array]:
+        """``(ptr, src, weight)``: the edges into ``s`` are ``ptr[s]:ptr[s+1]`` (CSR by destination)."""
+        return self._ptr, self.src, self.weight
+
+    def exp_product(self, values: Array) -> Array:
+        """(B, S) ``values @ exp(w - c)``: BLAS for the dense path, the edge list otherwise."""
+        if self._exp_from_to is not None:
+            return values @ self._exp_from_to
+        return kernels.product_incoming(values, self._ptr, self.src, self._exp_weight)
 
     def predecessor_values(self, alpha: Array, state: int) -> tuple[NDArray[np.intp], Array]:
         """For an (S,) ``alpha``: the predecessors ``s'`` of ``state`` and ``alpha[s'] + w[s', state]``."""

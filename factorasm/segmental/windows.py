@@ -5,17 +5,42 @@ For frame ``t`` and state ``s`` the recursion needs
     W[b, t, s] = (+)_{d = 1..D_s} opened[b, t - d + 1, s] (x) dur[d - 1, s]
 
 over a batch of B sequences, where ``opened[b, i, s]`` is the score of paths that open a
-segment of ``s`` at frame ``i``. Two implementations share the interface ``push(t)``, ``cut(mask)``, ``reduce(t)``:
+segment of ``s`` at frame ``i`` (Sarawagi & Cohen, NIPS 2004, with the transition sum factored
+out of the duration sum). Three implementations share the interface ``push(t)``,
+``cut(mask)``, ``reduce(t)``:
 
-* :class:`DirectWindows`: any duration table, O(D * S) a step.
 * :class:`BlockedWindows`: no duration term (uniform up to ``D_s``), O(S) a step by the van Herk
   / Gil-Werman block decomposition (van Herk, Pattern Recognit. Lett. 13(7), 1992): a window of
   length D is the suffix of one block of D frames plus the prefix of the next. It needs only an
   associative ``plus``, so it serves the log semiring as well as the max one.
+* :class:`MaxTableWindows`: any (D, S) duration table in the max semiring, O(D * S) a step, one
+  compiled (numba) pass over the last D rows of the table: ``max_d opened[t-d+1] + dur[d-1]``.
+* :class:`LogTableWindows`: any (D, S) duration table in the log semiring, O(D * S) a step with
+  no exponential per window element. Each state ``s`` keeps the openings of its window in
+  exponential space relative to a reference ``r[s]``, in a ring of the last D frames:
+  ``u[i, s] = exp(opened[i, s] - r[s])``; the table is kept as ``v[d, s] = exp(dur[d, s] - p[s])``
+  with ``p[s]`` its finite maximum, so
 
-Both read the caller's ``opened`` table, (B, T, S), which the caller fills row by row and cuts
-(sets to ``-inf``) where a frame is impossible; ``cut`` tells a window to drop the same openings
-from any partial reductions it keeps.
+      W[t, s] = r[s] + p[s] + log(sum_d u[t-d+1, s] * v[d-1, s])
+
+  is one multiply-accumulate over the window and one logarithm per state. An opening more than
+  ``MARGIN`` (:data:`~factorasm.segmental.kernels.MARGIN`, 300) nats above ``r[s]`` becomes the
+  new reference (the ring column is multiplied by ``exp(r_old - r_new)``), so every stored value
+  is at most ``exp(MARGIN)`` and no sum can overflow. A sum below :data:`~factorasm.segmental.kernels.TINY` while a finite opening is
+  still in the window may have lost terms to underflow: that cell is recomputed exactly by
+  log-sum-exp over its window, and where every opening there has fallen more than ``MARGIN``
+  below ``r[s]``, the reference moves down to their maximum (the column is recomputed). Error:
+  a term lost to underflow is below 2.3e-308 relative to ``exp(r + p)``, so for a sum ``>= TINY``
+  the relative error from underflow is under ``D * 2.3e-28``; each stored value carries the
+  rounding of one exponential and of at most ``D`` rebasing products (one per frame it stays),
+  each term that of one product with ``v``, and the sum that of ``D`` additions, so
+  ``|W - W_exact| <= (3 D + 3) * eps`` (``eps = 2.2e-16``; 2e-13 for D = 300) plus that
+  underflow term.
+
+All three read the caller's ``opened`` table, (B, T, S), which the caller fills row by row and
+cuts (sets to ``-inf``) where a frame is impossible; ``cut`` tells a window to drop the same
+openings from any partial reductions it keeps. The compiled loops are in
+:mod:`~factorasm.segmental.kernels`.
 """
 
 from __future__ import annotations
@@ -23,18 +48,29 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.segmental.semiring import Array, Semiring
+from factorasm.segmental import kernels
+from factorasm.segmental.semiring import Array, LogSemiring, MaxSemiring, Semiring
 
 MAX_BLOCK_GROUPS = 8
-"""Above this many distinct duration bounds, :class:`DirectWindows` is used instead."""
+"""Above this many distinct duration bounds, the table windows are used instead."""
 
 
-class DirectWindows:
-    """``W[:, t] = (+)_d opened[:, t-d+1] (x) dur[d-1]`` read straight off the table."""
+def table_windows(semiring: Semiring, opened: Array, duration: Array,
+                  bounds: NDArray[np.intp]) -> MaxTableWindows | LogTableWindows:
+    """The compiled windows for a (D, S) ``duration`` table (``-inf`` beyond each bound ``D_s``)."""
+    kinds = {MaxSemiring.name: MaxTableWindows, LogSemiring.name: LogTableWindows}
+    if semiring.name not in kinds:
+        raise TypeError(f"no duration-table windows for the {semiring.name!r} semiring")
+    return kinds[semiring.name](opened, duration, bounds)
 
-    def __init__(self, semiring: Semiring, opened: Array, duration: Array) -> None:
-        self.semiring, self.opened, self.duration = semiring, opened, duration
-        self.longest = duration.shape[0]
+
+class MaxTableWindows:
+    """``W[:, t] = max_d opened[:, t-d+1] + dur[d-1]`` read straight off the table (compiled;
+    the table's ``-inf`` cells beyond each ``D_s`` bound the windows, so ``bounds`` is not read)."""
+
+    def __init__(self, opened: Array, duration: Array, bounds: NDArray[np.intp]) -> None:
+        self.opened, self.duration = opened, np.ascontiguousarray(duration)
+        self.value = np.empty((opened.shape[0], opened.shape[2]))
 
     def push(self, t: int) -> None:
         """Nothing to keep: :meth:`reduce` reads the table."""
@@ -43,10 +79,43 @@ class DirectWindows:
         """Nothing to do: the caller cut ``opened`` itself."""
 
     def reduce(self, t: int) -> Array:
-        """(B, S) window reduction ending at frame ``t``."""
-        first = max(0, t - self.longest + 1)
-        window = self.opened[:, t::-1][:, : t - first + 1] + self.duration[None, : t - first + 1]
-        return self.semiring.sum(window, axis=1)
+        """(B, S) window reduction ending at frame ``t`` (a buffer reused by the next call)."""
+        kernels.max_window(self.opened, t, self.duration, self.value)
+        return self.value
+
+
+class LogTableWindows:
+    """The same reduction in the log semiring, in scaled exponential space (module docstring)."""
+
+    def __init__(self, opened: Array, duration: Array, bounds: NDArray[np.intp]) -> None:
+        size, _, num_states = opened.shape
+        longest = duration.shape[0]
+        self.opened, self.duration = opened, np.ascontiguousarray(duration)
+        self.bounds = np.ascontiguousarray(bounds, dtype=np.int64)
+        peak = np.max(self.duration, axis=0)
+        self.peak = np.where(np.isfinite(peak), peak, 0.0)
+        self.exp_duration = np.exp(self.duration - self.peak)
+        self.ring = np.zeros((size, longest, num_states))  # row i mod D: u of frame i (the last D frames)
+        self.reference = np.full((size, num_states), -np.inf)
+        self.live = np.zeros((size, num_states), dtype=np.int64)  # finite openings in each window
+        self.no_cut = np.zeros((size, num_states), dtype=np.bool_)
+        self.mask = self.no_cut
+        self.value = np.empty((size, num_states))
+
+    def push(self, t: int) -> None:
+        """Nothing to do yet: :meth:`reduce` takes row ``t`` in, after any cut."""
+
+    def cut(self, mask: NDArray[np.bool_]) -> None:
+        """Openings up to now are no longer usable where the (B, S) ``mask`` is set (applied by
+        the next :meth:`reduce`)."""
+        self.mask = np.ascontiguousarray(mask)
+
+    def reduce(self, t: int) -> Array:
+        """(B, S) window reduction ending at frame ``t`` (a buffer reused by the next call)."""
+        kernels.log_window(self.opened, t, self.duration, self.exp_duration, self.peak, self.bounds, self.ring,
+                           self.reference, self.live, self.mask, self.value)
+        self.mask = self.no_cut
+        return self.value
 
 
 class _Group:
