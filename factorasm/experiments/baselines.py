@@ -6,9 +6,9 @@
   weight ``w``, ``log p(x_t | c) = w x[t, c]`` (the hybrid-HMM emission scale), and start and
   frame-to-frame transition probabilities counted over the training videos' frames with
   Lidstone smoothing, self-transitions included (so its durations are geometric). ``w`` comes
-  from the same grid and the same training objective as the segmenter's observation weight
-  (:func:`~factorasm.experiments.segmenter.segmentation_objective`), so the HMM gets the same
-  tuning as the model it is compared with. Dividing the scores by the class priors (the
+  from the same grid, with 1 (the scores as they are) added, and the same training objective as
+  the segmenter's observation weight (:func:`~factorasm.experiments.segmenter.segmentation_objective`),
+  so the HMM gets the same tuning as the model it is compared with. Dividing the scores by the class priors (the
   hybrid's scaled likelihoods) is not used: on IKEA ASM it lowered every figure.
 """
 
@@ -49,7 +49,8 @@ class CountedHMM:
 def fit_counted_hmm(videos: Sequence[ScoredVideo], num_classes: int, background: int | None,
                     settings: SegmenterSettings) -> CountedHMM:
     """Count start and transition frequencies over ``videos`` (smoothing
-    ``settings.transition_smoothing``) and choose the weight from ``settings.w_obs_grid``."""
+    ``settings.transition_smoothing``) and choose the weight from ``settings.w_obs_grid`` and 1
+    (ties: the one nearest 1)."""
     transitions = np.full((num_classes, num_classes), settings.transition_smoothing)
     start = np.full(num_classes, settings.transition_smoothing)
     for video in videos:
@@ -58,10 +59,10 @@ def fit_counted_hmm(videos: Sequence[ScoredVideo], num_classes: int, background:
     hmm = CountedHMM(start / start.sum(), transitions / transitions.sum(axis=1, keepdims=True), 1.0)
     scores = [check_scores(v.log_scores, num_classes) for v in videos]
     truth = [v.truth for v in videos]
+    grid = sorted({*settings.w_obs_grid, 1.0})
     objective = {w: segmentation_objective([CountedHMM(hmm.start, hmm.transitions, w).predict(x, settings.floor)
-                                            for x in scores], truth, background) for w in settings.w_obs_grid}
-    middle = settings.w_obs_grid[len(settings.w_obs_grid) // 2]
-    best = max(settings.w_obs_grid, key=lambda w: (objective[w], -abs(w - middle)))
+                                            for x in scores], truth, background) for w in grid}
+    best = max(grid, key=lambda w: (objective[w], -abs(np.log(w))))
     return CountedHMM(hmm.start, hmm.transitions, best)
 
 
