@@ -288,18 +288,19 @@ def _progress(message: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
 
 
-OUTPUT_MARKERS = ("config.json", "states.csv", "summary.csv", "pipeline.json", "seeds.csv", "ablation.csv")
+OUTPUT_MARKERS = ("config.json", "states.csv", "summary.csv", "pipeline.json", "seeds.csv", "ablation.csv", "apply.json")
 """Files one of factorasm's output folders holds: only such a folder is replaced by --overwrite."""
 
 
-def _fresh_folder(path: Path, overwrite: bool) -> None:
+def _fresh_folder(path: Path, overwrite: bool, alternatives: str = "") -> None:
     """Refuse an existing output folder unless ``overwrite`` (then it is removed); a non-empty
     folder that holds no factorasm output is never removed."""
     import shutil
 
     if path.exists() and any(path.iterdir()):
         if not overwrite:
-            raise FactorasmError(f"{path} already exists and is not empty; pass --overwrite or choose another --out")
+            raise FactorasmError(f"{path} already exists and is not empty; {alternatives}pass --overwrite or choose "
+                                 f"another --out")
         if not any((path / name).exists() for name in OUTPUT_MARKERS):
             raise FactorasmError(f"{path} holds no factorasm results (none of {', '.join(OUTPUT_MARKERS)}); "
                                  f"--overwrite replaces only those: choose another --out")
@@ -442,8 +443,10 @@ def _load_benchmarks(root: Path) -> ModuleType:
 
 def _segment(args: argparse.Namespace) -> int:
     """Cross-validate (default), fit and save (--save), or apply (--pipeline) a segmenter."""
+    import dataclasses
+
     from factorasm.experiments.executors import make_executor
-    from factorasm.experiments.segmentation import apply_segmenter, cross_validate
+    from factorasm.experiments.segmentation import apply_segmenter, check_methods, cross_validate
     from factorasm.experiments.segmenter import (
         SegmenterSettings,
         fit_segmenter,
@@ -453,33 +456,43 @@ def _segment(args: argparse.Namespace) -> int:
 
     if args.save is not None and args.pipeline is not None:
         raise FactorasmError("--save fits a segmenter and --pipeline applies one: choose one")
+    if args.resume and args.overwrite:
+        raise FactorasmError("--resume continues the run in --out and --overwrite replaces it: choose one")
     dataset = _scored_dataset(args)
-    name = dataset.source.name if dataset.source.is_dir() else dataset.source.parent.name
+    name = Path(dataset.source).resolve().name if Path(dataset.source).is_dir() else Path(dataset.source).resolve().parent.name
+    run_name = f"{name}-{dataset.classifier}" if dataset.classifier != Path(dataset.source).name else name
     if args.pipeline is not None:
+        if args.background is not None:
+            raise FactorasmError("--background is the segmenter's (chosen when it was fitted); leave it out with --pipeline")
         segmenter = load_segmenter(args.pipeline)
-        out = args.out or Path("runs") / "segment" / f"{args.pipeline.name}-{name}"
+        out = args.out or Path("runs") / "segment" / f"{args.pipeline.resolve().name}-{run_name}"
         _fresh_folder(out, args.overwrite)
         apply_segmenter(segmenter, dataset, out, _progress)
         _progress(f"predictions in {out / 'predictions'}")
         return 0
+    _progress(f"{len(dataset.videos)} videos, {len(dataset.labels)} classes, background: "
+              f"{'none' if dataset.background is None else dataset.labels[dataset.background]}")
     settings = SegmenterSettings(
         downsample=args.downsample, durations=args.durations, w_obs_grid=tuple(args.w_obs_grid),
-        learn_bias=not args.no_bias, learn_videos=args.learn_videos, seed=args.seed)
+        learn_bias=not args.no_bias, learn_w_obs=args.learn_w_obs, learn_videos=args.learn_videos, seed=args.seed)
     if args.save is not None:
         labelled = [v for v in dataset.videos if v.labelled]
+        if not labelled:
+            raise FactorasmError(f"{dataset.source}: no video has labels (groundTruth/VIDEO.txt); nothing to fit on")
         if len(labelled) < len(dataset.videos):
             _progress(f"left out {len(dataset.videos) - len(labelled)} unlabelled videos")
         segmenter = fit_segmenter(labelled, dataset.labels, dataset.background, settings, _progress)
+        segmenter = dataclasses.replace(segmenter, classifier=dataset.classifier,
+                                        data=str(Path(dataset.source).resolve()))
         save_segmenter(segmenter, args.save, args.overwrite)
         _progress(f"segmenter fitted on {len(labelled)} videos, saved to {args.save}")
         return 0
-    out = args.out or Path("runs") / "segment" / f"{name}-{dataset.classifier}"
+    methods = check_methods(args.methods.split(","))
+    out = args.out or Path("runs") / "segment" / run_name
     if not args.resume:
-        _fresh_folder(out, args.overwrite)
-    folds = args.folds if args.folds == "loo" else int(args.folds)
+        _fresh_folder(out, args.overwrite, "pass --resume to finish its run, ")
     with make_executor("local", args.workers) as executor:
-        cross_validate(dataset, out, settings, folds, args.methods.split(","), executor, args.resume,
-                       not args.no_plots, _progress)
+        cross_validate(dataset, out, settings, args.folds, methods, executor, args.resume, not args.no_plots, _progress)
     _progress(f"results in {out} (summary.csv, per_video.csv, predictions/, plots/)")
     return 0
 
@@ -574,6 +587,19 @@ def _fold_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--end-states", choices=["counted", "any"], default="counted",
                         help="counted: recordings end where the training videos ended (default, the paper's); "
                              "any: a recording may stop mid-assembly")
+
+
+def _folds(text: str) -> str | int:
+    """'loo' or an integer >= 2."""
+    if text.strip().lower() == "loo":
+        return "loo"
+    try:
+        folds = int(text)
+    except ValueError:
+        folds = 0
+    if folds < 2:
+        raise argparse.ArgumentTypeError(f"expected 'loo' or an integer >= 2, got {text!r}")
+    return folds
 
 
 def _weights(text: str) -> tuple[float, ...]:
@@ -738,10 +764,13 @@ def build_parser() -> argparse.ArgumentParser:
     segment.add_argument("--w-obs-grid", type=_weights, default=(0.025, 0.05, 0.1, 0.2, 0.4),
                          help="per-frame observation weights tried on the training videos (default %(default)s)")
     segment.add_argument("--no-bias", action="store_true", help="do not learn the per-class bias")
+    segment.add_argument("--learn-w-obs", action="store_true",
+                         help="learn the observation weight by the CLL too, instead of the grid (see the README: "
+                              "on correlated framewise scores it under-segments)")
     segment.add_argument("--learn-videos", type=int, default=30,
                          help="training videos the CLL learning uses, a seeded choice (default %(default)s)")
     segment.add_argument("--seed", type=int, default=0, help="seed of that choice (default %(default)s)")
-    segment.add_argument("--folds", default="loo", help="'loo' (leave one video out, default) or a number k")
+    segment.add_argument("--folds", type=_folds, default="loo", help="'loo' (leave one video out, default) or a number k >= 2")
     segment.add_argument("--methods", default="argmax,hmm,semi-markov",
                          help="comma-separated, of argmax, hmm, semi-markov (default %(default)s)")
     segment.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s; 1: in process)")

@@ -108,6 +108,17 @@ def test_format_problems_name_the_file_line_and_field(tiny, name, column, row, v
         read_ikea_asm(tiny, "tiny")
 
 
+def test_a_row_with_too_few_or_too_many_fields_is_named(tiny):
+    with gzip.open(tiny / PREDICTIONS, "rt", newline="") as handle:
+        rows = list(csv.reader(handle))
+    write(tiny / PREDICTIONS, rows[0], [rows[1], rows[2][:4], rows[3]])
+    with pytest.raises(DatasetFormatError, match=r"line 3, field '\(row\)': 4 fields, but the header has 7"):
+        read_ikea_asm(tiny, "tiny")
+    write(tiny / PREDICTIONS, rows[0], [rows[1], [*rows[2], "extra"], rows[3]])
+    with pytest.raises(DatasetFormatError, match=r"line 3, field '\(row\)': 8 fields, but the header has 7"):
+        read_ikea_asm(tiny, "tiny")
+
+
 def test_a_missing_classifier_or_column_is_named(tiny):
     with pytest.raises(DatasetFormatError, match=r"nope.segments_pred.csv.gz, field '\(file\)': no such file; "
                                                  r"classifiers here: tiny"):

@@ -107,6 +107,22 @@ def test_bad_score_files_name_the_file_row_and_field(layout, edit, kind, message
         read_scores(layout, kind)
 
 
+def test_csv_rows_blank_lines_and_short_headers_are_named(layout):
+    (layout / "scores" / "v00.npy").unlink()
+    (layout / "scores" / "v01.npy").unlink()
+    (layout / "groundTruth" / "v01.txt").unlink()
+    (layout / "groundTruth" / "v00.txt").write_text("reach\n" * 2)
+    path = layout / "scores" / "v00.csv"
+    path.write_text(",".join(CLASSES) + "\n0.1,0.2,0.3,0.4\n0.1,0.2,0.3,0.4\n\n\n")  # trailing blank lines: fine
+    assert read_scores(layout, "probabilities").videos[0].log_scores.shape == (2, 4)
+    path.write_text(",".join(CLASSES) + "\n0.1,0.2,0.3,0.4\n\n0.1,0.2,0.3,0.4\n")
+    with pytest.raises(DatasetFormatError, match=r"v00.csv, line 3, field '\(row\)': a blank line between frames"):
+        read_scores(layout, "probabilities")
+    path.write_text(",".join(CLASSES[:3]) + "\n0.1,0.2,0.3\n")
+    with pytest.raises(DatasetFormatError, match=r"column 3 is '\(nothing\)' but class 3 of mapping.txt is 'screw'"):
+        read_scores(layout, "probabilities")
+
+
 def test_csv_scores_whose_classes_differ_from_the_mapping_are_refused(layout):
     (layout / "scores" / "v00.npy").unlink()
     with open(layout / "scores" / "v00.csv", "w", newline="") as handle:
@@ -142,11 +158,16 @@ def test_nothing_of_a_test_video_reaches_its_folds_fit():
     dataset = simulated_dataset(8)
     rng = np.random.default_rng(9)
     other = simulated_video(rng, dataset.videos[2].name, bias=-TRUE_BIAS, frames=300)
+    # a 200-frame segment: any leak would change max_duration, the durations and the counts
+    other = dataclasses.replace(other, truth=np.concatenate([np.full(200, 3), other.truth[200:]]).astype(np.intp))
     changed = dataclasses.replace(dataset, videos=(*dataset.videos[:2], other, *dataset.videos[3:]))
-    first = run_fold(dataset, [2], FAST, ("hmm", "semi-markov"))
-    second = run_fold(changed, [2], FAST, ("hmm", "semi-markov"))
+    settings = dataclasses.replace(FAST, learn_videos=4)  # a seeded subset of the 7 training videos
+    first = run_fold(dataset, [2], settings, ("hmm", "semi-markov"))
+    second = run_fold(changed, [2], settings, ("hmm", "semi-markov"))
     assert json.dumps(first["fitted"]) == json.dumps(second["fitted"])  # bit for bit
     assert len(second["predictions"]["semi-markov"][0]) == 300
+    leaky = run_fold(dataclasses.replace(changed, videos=(*changed.videos, other)), [2], settings, ("semi-markov",))
+    assert json.dumps(leaky["fitted"]) != json.dumps(second["fitted"])  # the comparison can fail
 
 
 def test_a_saved_segmenter_predicts_what_it_did_and_decodes_unlabelled_videos(tmp_path):
@@ -207,6 +228,10 @@ def test_cross_validation_writes_every_method_and_resumes(tmp_path):
     assert again == rows
     with pytest.raises(SegmentRunError, match="differs in settings"):
         cross_validate(dataset, out, dataclasses.replace(FAST, downsample=2), folds=3, resume=True)
+    relabelled = dataclasses.replace(dataset, videos=(*dataset.videos[:5], dataclasses.replace(
+        dataset.videos[5], truth=np.roll(dataset.videos[5].truth, 1))))
+    with pytest.raises(SegmentRunError, match="differs in digests"):
+        cross_validate(relabelled, out, FAST, folds=3, resume=True)
     unlabelled = dataclasses.replace(dataset, videos=(dataclasses.replace(dataset.videos[0], truth=None),
                                                       *dataset.videos[1:]))
     with pytest.raises(SegmentRunError, match="no labels for v00"):
@@ -227,5 +252,22 @@ def test_the_command_line_cross_validates_saves_and_applies(tmp_path, capsys):
     assert len((tmp_path / "applied" / "predictions" / "semi-markov" / "v04.txt").read_text().split()) == 240
     rows = list(csv.DictReader((tmp_path / "applied" / "summary.csv").open()))
     assert rows[0]["videos"] == "5"
+    capsys.readouterr()
+    assert main(["segment", str(data), "--scores", "log", "--pipeline", str(tmp_path / "seg"),
+                 "--out", str(tmp_path / "applied"), "--overwrite"]) == 0  # an applied folder can be replaced
+    assert main(["segment", str(data), "--scores", "log", "--pipeline", str(tmp_path / "seg"),
+                 "--background", "reach"]) == 2
+    assert "--background is the segmenter's" in capsys.readouterr().err
     assert main(["segment", str(data), "--out", str(tmp_path / "x")]) == 2
     assert "--scores log" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["segment", str(data), "--scores", "log", "--folds", "abc"])
+    assert "expected 'loo' or an integer >= 2, got 'abc'" in capsys.readouterr().err
+
+
+def test_the_observation_weight_can_be_learned_by_the_cll_instead_of_the_grid():
+    dataset = simulated_dataset(6)
+    segmenter = fit_segmenter(dataset.videos, CLASSES, 0, dataclasses.replace(FAST, learn_w_obs=True))
+    assert "w_obs_objective" not in segmenter.fitted
+    assert segmenter.crf.w_obs not in [w * FAST.downsample for w in FAST.w_obs_grid]
+    assert segmenter.fitted["w_obs_per_frame"] == pytest.approx(segmenter.crf.w_obs / FAST.downsample)

@@ -109,6 +109,11 @@ def _rows(path: Path, required: tuple[str, ...]) -> Iterator[tuple[int, dict[str
             if missing:
                 raise DatasetFormatError(path, 1, missing[0], f"missing column; the file needs {', '.join(required)}")
             for row in reader:
+                extra, missing = row.pop(None, []), [k for k, v in row.items() if v is None]
+                if extra or missing:
+                    count = len(reader.fieldnames) + len(extra) - len(missing)
+                    raise DatasetFormatError(path, reader.line_num, "(row)",
+                                             f"{count} fields, but the header has {len(reader.fieldnames)}")
                 yield reader.line_num, row
         except (OSError, EOFError, csv.Error) as error:
             raise DatasetFormatError(path, reader.line_num, "(file)", f"not a readable gzipped CSV file ({error})") from None

@@ -81,7 +81,7 @@ def read_scores(folder: str | Path, kind: str, background: str | None = None) ->
     if kind not in SCORE_KINDS:
         raise DatasetFormatError(folder, 0, "scores", f"unknown score kind {kind!r}; choose one of {', '.join(SCORE_KINDS)}")
     labels = _read_mapping(folder / MAPPING)
-    score_files = sorted(p for p in (folder / SCORES).glob("*") if p.suffix in (".npy", ".csv"))
+    score_files = sorted(p for p in (folder / SCORES).glob("*") if p.suffix.lower() in (".npy", ".csv") and p.is_file())
     if not score_files:
         raise DatasetFormatError(folder / SCORES, 0, "(folder)", "no VIDEO.npy or VIDEO.csv score files")
     names = [p.stem for p in score_files]
@@ -122,10 +122,10 @@ def _read_mapping(path: Path) -> tuple[str, ...]:
     if not path.is_file():
         raise DatasetFormatError(path, 0, "(file)", "no such file: the class list, one 'INDEX NAME' line per class")
     labels: list[str] = []
-    for line, text in enumerate(path.read_text().splitlines(), start=1):
+    for line, text in enumerate(_text(path).splitlines(), start=1):
         if not text.strip():
             continue
-        index, _, name = text.strip().partition(" ")
+        index, name = (text.split(maxsplit=1) + [""])[:2]
         if index != str(len(labels)) or not name.strip():
             raise DatasetFormatError(path, line, "INDEX NAME",
                                      f"expected '{len(labels)} NAME' (indices from 0 in order), got {text!r}")
@@ -140,7 +140,7 @@ def _read_mapping(path: Path) -> tuple[str, ...]:
 def _read_score_file(path: Path, labels: tuple[str, ...], kind: str) -> NDArray[np.float64]:
     """(T, C) log-scores of one score file, checked row by row (rows counted from 1: frame 0
     is row 1 of an .npy file and line 2 of a .csv file, after its header)."""
-    if path.suffix == ".npy":
+    if path.suffix.lower() == ".npy":
         try:
             scores = np.load(path, allow_pickle=False)
         except (ValueError, OSError) as error:
@@ -170,20 +170,27 @@ def _read_score_file(path: Path, labels: tuple[str, ...], kind: str) -> NDArray[
 
 
 def _read_score_csv(path: Path, labels: tuple[str, ...]) -> NDArray[np.float64]:
-    with path.open(newline="") as handle:
+    with path.open(newline="", encoding="utf-8-sig") as handle:
         reader = csv.reader(handle)
         header = next(reader, None)
         if header is None:
             raise DatasetFormatError(path, 1, "(header)", "empty file; expected a header of the class names")
         if [h.strip() for h in header] != list(labels):
-            differing = next((k for k, (h, name) in enumerate(zip(header, labels)) if h.strip() != name), len(labels))
+            differing = next((k for k, (h, name) in enumerate(zip(header, labels)) if h.strip() != name),
+                             min(len(header), len(labels)))
             found = header[differing].strip() if differing < len(header) else "(nothing)"
             expected = labels[differing] if differing < len(labels) else "(nothing)"
             raise DatasetFormatError(path, 1, "(header)", f"column {differing} is {found!r} but class {differing} of "
                                                           f"{MAPPING} is {expected!r}: the class names must match "
                                                           f"the mapping, in its order")
         rows = []
+        blank_line = 0
         for row in reader:
+            if not any(value.strip() for value in row):
+                blank_line = blank_line or reader.line_num
+                continue
+            if blank_line:
+                raise DatasetFormatError(path, blank_line, "(row)", "a blank line between frames")
             if len(row) != len(labels):
                 raise DatasetFormatError(path, reader.line_num, "(row)", f"{len(row)} values, expected {len(labels)}")
             try:
@@ -193,6 +200,14 @@ def _read_score_csv(path: Path, labels: tuple[str, ...]) -> NDArray[np.float64]:
                 raise DatasetFormatError(path, reader.line_num, labels[column],
                                          f"not a number: {row[column]!r}") from None
     return np.array(rows, dtype=np.float64).reshape(len(rows), len(labels))
+
+
+def _text(path: Path) -> str:
+    """The UTF-8 text of ``path`` (a byte-order mark dropped)."""
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise DatasetFormatError(path, 0, "(file)", f"not UTF-8 text ({error.reason} at byte {error.start})") from None
 
 
 def _is_number(text: str) -> bool:
@@ -205,7 +220,7 @@ def _is_number(text: str) -> bool:
 
 def _read_frame_labels(path: Path, labels: tuple[str, ...], num_frames: int, scores_path: Path) -> NDArray[np.intp]:
     index = {name: k for k, name in enumerate(labels)}
-    lines = [text.strip() for text in path.read_text().splitlines()]
+    lines = [text.strip() for text in _text(path).splitlines()]
     while lines and not lines[-1]:
         lines.pop()
     truth = np.empty(len(lines), dtype=np.intp)
@@ -215,7 +230,7 @@ def _read_frame_labels(path: Path, labels: tuple[str, ...], num_frames: int, sco
                                                           f"{', '.join(labels)}")
         truth[line - 1] = index[name]
     if len(truth) != num_frames:
-        raise DatasetFormatError(path, len(truth), "(frames)", f"{len(truth)} labelled frames, but {scores_path.name} "
+        raise DatasetFormatError(path, min(len(truth), num_frames + 1), "(frames)", f"{len(truth)} labelled frames, but {scores_path.name} "
                                                                f"scores {num_frames} frames: the labels must cover "
                                                                f"exactly the scored frames")
     return truth

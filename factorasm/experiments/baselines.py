@@ -41,7 +41,7 @@ class CountedHMM:
 
     def predict(self, log_scores: NDArray[np.float64], floor: float) -> NDArray[np.intp]:
         """(T,) Viterbi labels by hmmlearn of a (T, C) array (scores below ``floor`` raised to it)."""
-        model = _hmmlearn_model(len(self.start))
+        model = hmmlearn_model(len(self.start))
         model.startprob_, model.transmat_ = self.start, self.transitions
         return model.decode(self.weight * np.maximum(log_scores, floor), algorithm="viterbi")[1].astype(np.intp)
 
@@ -66,7 +66,7 @@ def fit_counted_hmm(videos: Sequence[ScoredVideo], num_classes: int, background:
     return CountedHMM(hmm.start, hmm.transitions, best)
 
 
-def _hmmlearn_model(num_classes: int):
+def hmmlearn_model(num_classes: int):
     """An hmmlearn HMM whose emission log-likelihoods are its input (scaled scores)."""
     try:
         from hmmlearn.base import BaseHMM

@@ -29,7 +29,8 @@ from factorasm.errors import FactorasmError
 from factorasm.segmental import SemiMarkovCRF, Transitions
 
 FORMAT = "factorasm-pipeline"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""1: assembly pipelines only; 2: adds ``kind`` (segmenters). Version 1 files read as assembly pipelines."""
 KINDS = {"assembly": "factorasm fit / factorasm apply", "segmenter": "factorasm segment --save / --pipeline"}
 CRF_ARRAYS = ("transition_src", "transition_dst", "transition_weight", "start", "end", "max_duration")
 
@@ -76,9 +77,13 @@ def write_folder(path: str | Path, kind: str, document: dict[str, object], array
     header = {"format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind}
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}-"))
-    staging.chmod(0o755)
-    (staging / "pipeline.json").write_text(json.dumps({**header, **document}, indent=1))
-    np.savez(staging / "arrays.npz", **arrays)
+    try:
+        staging.chmod(0o755)
+        (staging / "pipeline.json").write_text(json.dumps({**header, **document}, indent=1, allow_nan=False))
+        np.savez(staging / "arrays.npz", **arrays)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     if path.exists():
         shutil.rmtree(path)
     os.replace(staging, path)

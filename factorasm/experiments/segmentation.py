@@ -18,12 +18,14 @@ alone, ``"loo"``, or ``K`` round-robin groups), fits each method on the other vi
 - ``plots/VIDEO.png``: the true and predicted timelines of every method.
 
 :func:`apply_segmenter` decodes every video of a dataset, labelled or not, with a saved
-segmenter and writes the same predictions (and metrics where labels exist).
+segmenter and writes ``apply.json`` (what was decoded) and the same predictions (and metrics
+where labels exist).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -34,7 +36,7 @@ from numpy.typing import NDArray
 
 from factorasm.data.scores import ScoredDataset, ScoredVideo
 from factorasm.errors import FactorasmError
-from factorasm.experiments.baselines import argmax_labels, fit_counted_hmm
+from factorasm.experiments.baselines import argmax_labels, fit_counted_hmm, hmmlearn_model
 from factorasm.experiments.executors import Executor
 from factorasm.experiments.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
 from factorasm.experiments.outputs import atomic_write, csv_text, library_versions
@@ -51,7 +53,9 @@ class SegmentRunError(FactorasmError):
 
 def fold_videos(num_videos: int, folds: str | int) -> list[list[int]]:
     """Test-video indices per fold: ``"loo"`` one fold per video, an integer ``K >= 2`` the
-    round-robin groups ``{k, k + K, ...}``."""
+    round-robin groups ``{k, k + K, ...}``. Needs two videos or more."""
+    if num_videos < 2:
+        raise SegmentRunError(f"cross-validation needs at least 2 labelled videos, got {num_videos}")
     if folds == "loo":
         return [[k] for k in range(num_videos)]
     if not isinstance(folds, int) or not 2 <= folds <= num_videos:
@@ -91,10 +95,20 @@ def describe(segmenter: Segmenter) -> dict[str, object]:
 
 
 def check_methods(methods: Sequence[str]) -> tuple[str, ...]:
+    """The distinct ``methods``, each one of :data:`METHODS` and runnable here (the HMM needs hmmlearn)."""
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise SegmentRunError(f"unknown methods {unknown or 'none'}; choose from {', '.join(METHODS)}")
+    if "hmm" in methods:
+        hmmlearn_model(1)  # raises, naming the extra to install, before any fold starts
     return tuple(dict.fromkeys(methods))
+
+
+def video_digest(video: ScoredVideo) -> str:
+    """SHA-256 of a video's scores and labels: a resumed run must read the same data."""
+    digest = hashlib.sha256(np.ascontiguousarray(video.log_scores).tobytes())
+    digest.update(b"unlabelled" if video.truth is None else np.ascontiguousarray(video.truth, dtype=np.int64).tobytes())
+    return digest.hexdigest()
 
 
 def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterSettings | None = None,
@@ -111,8 +125,10 @@ def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterS
                               f"decode them with a saved segmenter: --pipeline)")
     out = Path(out)
     plan = fold_videos(len(dataset.videos), folds)
-    config = {"data": str(dataset.source), "classifier": dataset.classifier, "labels": list(dataset.labels),
-              "background": dataset.background, "videos": [v.name for v in dataset.videos], "folds": folds,
+    config = {"data": str(Path(dataset.source).resolve()), "classifier": dataset.classifier,
+              "labels": list(dataset.labels), "background": dataset.background,
+              "videos": [v.name for v in dataset.videos], "digests": [video_digest(v) for v in dataset.videos],
+              "folds": folds,
               "methods": list(methods), "settings": dataclasses.asdict(settings), "versions": library_versions()}
     _start_folder(out, config, resume)
     todo = [k for k, test in enumerate(plan) if not _fold_done(out, k, dataset, test)]
@@ -131,8 +147,10 @@ def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterS
     bar.close()
     if failures:
         fold, error = failures[0]
-        raise SegmentRunError(f"{len(failures)} of {len(plan)} folds failed (the others are kept in {out / 'folds'}; "
-                              f"rerun with --resume); fold {fold}: {type(error).__name__}: {error}") from error
+        kept = len(plan) - len(failures)
+        where = f"the {kept} others are kept in {out / 'folds'}; rerun with --resume" if kept else "none finished"
+        raise SegmentRunError(f"{len(failures)} of {len(plan)} folds failed ({where}); fold {fold}: "
+                              f"{type(error).__name__}: {error}") from error
     predicted = _read_predictions(out, plan, dataset, methods)
     rows = write_results(out, dataset, predicted, plots, progress)
     return rows
@@ -148,8 +166,14 @@ def apply_segmenter(segmenter: Segmenter, dataset: ScoredDataset, out: str | Pat
         raise SegmentRunError(f"{dataset.source}: its classes differ from the segmenter's at index {differing} "
                               f"({len(dataset.labels)} classes against {len(segmenter.labels)}); the score columns "
                               f"must be the classes the segmenter was fitted on, in order")
+    if segmenter.classifier and segmenter.classifier != dataset.classifier:
+        progress(f"warning: the segmenter was fitted on {segmenter.classifier!r} scores ({segmenter.data}); "
+                 f"these are {dataset.classifier!r} scores")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "apply.json", json.dumps({"data": str(Path(dataset.source).resolve()),
+                                                 "classifier": dataset.classifier, "segmenter_trained_on":
+                                                 list(segmenter.trained_on), "versions": library_versions()}, indent=1))
     bar = _bar(len(dataset.videos), "videos")
     predicted = {}
     for video in dataset.videos:
@@ -232,11 +256,15 @@ def _start_folder(out: Path, config: dict[str, object], resume: bool) -> None:
         if not resume:
             raise SegmentRunError(f"{out} holds a segmentation run (config.json); pass --resume to continue it, "
                                   f"--overwrite to replace it, or choose another --out")
-        before, now = json.loads(config_path.read_text()), json.loads(json.dumps(config))
+        try:
+            before, now = json.loads(config_path.read_text()), json.loads(json.dumps(config))
+        except json.JSONDecodeError as error:
+            raise SegmentRunError(f"{config_path}, line {error.lineno}: not JSON ({error.msg}); it cannot be "
+                                  f"resumed") from None
         changed = [k for k in now if k != "versions" and before.get(k) != now[k]]
         if changed:
-            raise SegmentRunError(f"{config_path}: the run there differs in {', '.join(changed)}; resume only the "
-                                  f"same run")
+            raise SegmentRunError(f"{config_path}: the run there differs in {', '.join(changed)} (the digests: "
+                                  f"a video's scores or labels); resume only the same run on the same data")
         return
     (out / "folds").mkdir(parents=True, exist_ok=True)
     atomic_write(config_path, json.dumps(config, indent=1))
@@ -250,7 +278,10 @@ def _fold_done(out: Path, fold: int, dataset: ScoredDataset, test: Sequence[int]
     path = _fold_path(out, fold)
     if not (path.with_suffix(".json").is_file() and path.with_suffix(".npz").is_file()):
         return False
-    return json.loads(path.with_suffix(".json").read_text())["test"] == [dataset.videos[k].name for k in test]
+    try:
+        return json.loads(path.with_suffix(".json").read_text())["test"] == [dataset.videos[k].name for k in test]
+    except (json.JSONDecodeError, KeyError, TypeError):
+        return False  # unreadable: run the fold again
 
 
 def _write_fold(out: Path, fold: int, test: list[str], result: dict[str, object]) -> None:

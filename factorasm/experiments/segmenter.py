@@ -17,10 +17,12 @@ the training videos only (:func:`fit_segmenter`):
    log-likelihood of segment lengths, over ``duration_folds`` splits of the training videos;
 3. the per-class bias ``b`` (the classifier's class priors recalibrated to these data) and
    ``w_dur`` by maximising the conditional log-likelihood (:func:`~factorasm.segmental.learning.fit_weights`,
-   L-BFGS with exact posterior gradients, L2 ``l2`` on ``b`` and ``log w_dur``), at the middle
-   per-frame weight of the grid, on at most ``learn_videos`` training videos (seeded choice);
+   L-BFGS with exact posterior gradients, L2 ``l2`` on ``b`` and on the log of each learned
+   weight), at the median per-frame weight of the grid, on at most ``learn_videos`` training
+   videos (a seeded choice);
 4. ``w`` from ``w_obs_grid`` by the training videos' segmentation score (the mean of the
-   per-video edit score and the pooled F1@50, background excluded) under Viterbi decoding.
+   per-video edit score and the pooled F1@50, background excluded) under Viterbi decoding;
+   or, with ``learn_w_obs``, by the CLL of step 3 together with ``b`` and ``w_dur``.
 
 Why ``w`` is not learned by the CLL as well: a framewise classifier's consecutive frames are
 far from independent, so the CLL is maximised by a very small ``w`` (the calibrated model
@@ -81,6 +83,7 @@ class SegmenterSettings:
     transition_smoothing: float = 0.01
     w_obs_grid: tuple[float, ...] = (0.025, 0.05, 0.1, 0.2, 0.4)
     learn_bias: bool = True
+    learn_w_obs: bool = False
     learn_videos: int = 30
     l2: float = 0.01
     max_steps: int = 20
@@ -105,13 +108,19 @@ class SegmenterSettings:
         for name, valid, expected in checks:
             if not valid:
                 raise SegmentalInputError(f"segmenter setting {name} = {getattr(self, name)!r}: must be {expected}")
-        object.__setattr__(self, "w_obs_grid", tuple(float(w) for w in self.w_obs_grid))
+        object.__setattr__(self, "w_obs_grid", tuple(sorted(float(w) for w in self.w_obs_grid)))
+
+    @property
+    def middle_weight(self) -> float:
+        """The grid's median (the lower middle of an even grid): where learning starts."""
+        return self.w_obs_grid[(len(self.w_obs_grid) - 1) // 2]
 
 
 @dataclass(frozen=True)
 class Segmenter:
     """A fitted segmenter (module docstring): ``crf`` over the ``labels`` (C,) at block rate,
-    ``bias`` (C,) added to the block scores, and what was chosen while fitting."""
+    ``bias`` (C,) added to the block scores, what was chosen while fitting, and (where the
+    caller says) the classifier and data folder it was fitted on."""
 
     labels: tuple[str, ...]
     background: int | None
@@ -121,6 +130,8 @@ class Segmenter:
     duration_family: str
     trained_on: tuple[str, ...]
     fitted: dict[str, object] = field(default_factory=dict)
+    classifier: str = ""
+    data: str = ""
     versions: dict[str, str] = field(default_factory=library_versions)
 
     def block_scores(self, log_scores: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -177,20 +188,27 @@ def fit_segmenter(videos: Sequence[ScoredVideo], labels: Sequence[str], backgrou
     settings = settings or SegmenterSettings()
     num_classes = len(labels)
     unlabelled = [v.name for v in videos if v.truth is None]
-    if unlabelled or not videos:
-        raise SegmentalInputError(f"fitting needs labelled videos; {', '.join(unlabelled) or 'none given'} "
+    if not videos:
+        raise SegmentalInputError("fitting needs at least one labelled video; none was given")
+    if unlabelled:
+        raise SegmentalInputError(f"fitting needs labelled videos; {', '.join(unlabelled)} "
                                   f"{'has' if len(unlabelled) == 1 else 'have'} no labels")
     size = settings.downsample
     scores = [block_means(check_scores(v.log_scores, num_classes), size, settings.floor) for v in videos]
     truth = [block_labels(v.truth, size) for v in videos]
     family, family_scores = choose_duration_family(truth, num_classes, settings)
-    middle = settings.w_obs_grid[len(settings.w_obs_grid) // 2]
+    middle = settings.middle_weight
     crf = fit_crf(truth, num_classes, durations=family, duration_smoothing=settings.duration_smoothing,
                   transition_smoothing=settings.transition_smoothing, start="counted", end="counted",
                   w_obs=middle * size)
     progress(f"durations: {family} (held-out log-likelihood per family: "
-             + ", ".join(f"{k} {v:.1f}" for k, v in family_scores.items()) + ")")
+             + ", ".join(f"{k} {v if v is None else round(v, 1)}" for k, v in family_scores.items()) + ")")
     crf, bias, history = _learn_bias_and_durations(crf, scores, truth, settings)
+    fitted: dict[str, object] = {"duration_log_likelihood": family_scores, "cll_history": history}
+    if settings.learn_w_obs:
+        progress(f"w_obs per frame {crf.w_obs / size:g} (learned by the CLL)")
+        return Segmenter(tuple(labels), background, crf, bias, settings, family, tuple(v.name for v in videos),
+                         {**fitted, "w_obs_per_frame": crf.w_obs / size})
     choice = {}
     for weight in settings.w_obs_grid:
         model = crf.with_weights(w_obs=weight * size)
@@ -198,8 +216,7 @@ def fit_segmenter(videos: Sequence[ScoredVideo], labels: Sequence[str], backgrou
     best = max(settings.w_obs_grid, key=lambda w: (choice[w], -abs(w - middle)))
     progress(f"w_obs per frame {best:g} (training objective per grid value: "
              + ", ".join(f"{k:g} {v:.1f}" for k, v in choice.items()) + ")")
-    fitted = {"duration_log_likelihood": family_scores, "w_obs_objective": {repr(k): v for k, v in choice.items()},
-              "cll_history": history, "w_obs_per_frame": best}
+    fitted.update({"w_obs_objective": {repr(k): v for k, v in choice.items()}, "w_obs_per_frame": best})
     return Segmenter(tuple(labels), background, crf.with_weights(w_obs=best * size), bias, settings, family,
                      tuple(v.name for v in videos), fitted)
 
@@ -230,13 +247,14 @@ def choose_duration_family(truth: Sequence[NDArray[np.intp]], num_classes: int,
             total += sum(table[state, duration - 1] for index, video in enumerate(lengths) if index % groups == group
                          for state, duration in video)
         totals[family] = float(total)
-    return max(totals, key=totals.get), totals
+    best = max(totals, key=totals.get)
+    return best, {family: value if np.isfinite(value) else None for family, value in totals.items()}
 
 
 def _learn_bias_and_durations(crf: SemiMarkovCRF, scores: list[NDArray[np.float64]], truth: list[NDArray[np.intp]],
                               settings: SegmenterSettings) -> tuple[SemiMarkovCRF, NDArray[np.float64], list[float]]:
     """Step 3 of the module docstring: the CRF with the learned ``w_dur``, the bias, the CLL history."""
-    learn = ["w_dur"] if crf.duration_log_prob is not None else []
+    learn = ["w_obs"] * settings.learn_w_obs + ["w_dur"] * (crf.duration_log_prob is not None)
     bias = torch.zeros(crf.num_states, dtype=torch.float64, requires_grad=True)
     if not settings.learn_bias and not learn:
         return crf, bias.detach().numpy(), []
@@ -268,6 +286,7 @@ def save_segmenter(segmenter: Segmenter, path: str | Path, overwrite: bool = Fal
         "labels": list(segmenter.labels), "background": segmenter.background,
         "settings": dataclasses.asdict(segmenter.settings), "duration_family": segmenter.duration_family,
         "trained_on": list(segmenter.trained_on), "fitted": segmenter.fitted, "segmental": fields,
+        "classifier": segmenter.classifier, "data": segmenter.data,
     }
     return write_folder(path, "segmenter", document, {**arrays, "bias": segmenter.bias}, overwrite)
 
@@ -290,7 +309,7 @@ def load_segmenter(path: str | Path) -> Segmenter:
             raise PipelineError(f"{where}: background {background!r} is not a class index 0..{len(labels) - 1}")
         return Segmenter(labels, background, crf, arrays["bias"].astype(np.float64), settings,
                          str(document["duration_family"]), tuple(document["trained_on"]), dict(document["fitted"]),
-                         dict(document["versions"]))
+                         str(document["classifier"]), str(document["data"]), dict(document["versions"]))
     except KeyError as error:
         raise PipelineError(f"{where}: missing field {error.args[0]!r}") from None
     except (TypeError, ValueError, AttributeError) as error:
