@@ -772,7 +772,8 @@ def build_parser() -> argparse.ArgumentParser:
     segment.add_argument("--seed", type=int, default=0, help="seed of that choice (default %(default)s)")
     segment.add_argument("--folds", type=_folds, default="loo", help="'loo' (leave one video out, default) or a number k >= 2")
     segment.add_argument("--methods", default="argmax,hmm,semi-markov",
-                         help="comma-separated, of argmax, hmm, semi-markov (default %(default)s)")
+                         help="comma-separated, of argmax, hmm, semi-markov and true-boundaries (a diagnostic that "
+                              "reads the test labels' boundaries; default %(default)s)")
     segment.add_argument("--workers", type=int, default=2, help="worker processes (default %(default)s; 1: in process)")
     segment.add_argument("--out", type=Path, default=None, help="results folder (default runs/segment/DATA-CLASSIFIER)")
     segment.add_argument("--overwrite", action="store_true", help="replace --out's earlier run")

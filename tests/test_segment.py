@@ -14,7 +14,13 @@ from factorasm.cli import main
 from factorasm.data.scores import ScoredDataset, ScoredVideo, read_scores, write_scores
 from factorasm.errors import DatasetFormatError, SegmentalInputError
 from factorasm.experiments.pipeline_files import PipelineError
-from factorasm.experiments.segmentation import SegmentRunError, cross_validate, fold_videos, run_fold
+from factorasm.experiments.segmentation import (
+    SegmentRunError,
+    cross_validate,
+    fold_videos,
+    run_fold,
+    true_boundary_labels,
+)
 from factorasm.experiments.segmenter import (
     SegmenterSettings,
     block_means,
@@ -23,6 +29,7 @@ from factorasm.experiments.segmenter import (
     load_segmenter,
     save_segmenter,
 )
+from factorasm.segmental import labels_to_segments
 
 CLASSES = ("background", "reach", "grasp", "screw")
 TRUE_BIAS = np.array([1.2, -0.8, 0.6, -1.0])
@@ -271,3 +278,13 @@ def test_the_observation_weight_can_be_learned_by_the_cll_instead_of_the_grid():
     assert "w_obs_objective" not in segmenter.fitted
     assert segmenter.crf.w_obs not in [w * FAST.downsample for w in FAST.w_obs_grid]
     assert segmenter.fitted["w_obs_per_frame"] == pytest.approx(segmenter.crf.w_obs / FAST.downsample)
+
+
+def test_the_true_boundaries_diagnostic_labels_each_true_segment_by_its_summed_scores():
+    video = simulated_dataset(1).videos[0]
+    predicted = true_boundary_labels(video)
+    segments = labels_to_segments(video.truth)
+    assert [s.start for s in labels_to_segments(predicted)] == [s.start for s in segments if s.start == 0 or
+                                                                  predicted[s.start] != predicted[s.start - 1]]
+    for s in segments:
+        assert (predicted[s.start:s.end + 1] == video.log_scores[s.start:s.end + 1].sum(axis=0).argmax()).all()

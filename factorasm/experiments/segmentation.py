@@ -41,8 +41,13 @@ from factorasm.experiments.executors import Executor
 from factorasm.experiments.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
 from factorasm.experiments.outputs import atomic_write, csv_text, library_versions
 from factorasm.experiments.segmenter import Segmenter, SegmenterSettings, fit_segmenter
+from factorasm.segmental import labels_to_segments
 
-METHODS = ("argmax", "hmm", "semi-markov")
+METHODS = ("argmax", "hmm", "semi-markov", "true-boundaries")
+"""``true-boundaries`` is a diagnostic, not a competitor: it reads the test video's true segment
+boundaries and labels each segment with the class of the highest summed score, i.e. what the
+classifier's evidence alone gives when the segmentation is known."""
+DEFAULT_METHODS = METHODS[:3]
 Progress = Callable[[str], None]
 THRESHOLDS = (10, 25, 50)
 
@@ -76,6 +81,8 @@ def run_fold(dataset: ScoredDataset, test: Sequence[int], settings: SegmenterSet
         start = time.perf_counter()
         if method == "argmax":
             predictions[method] = [argmax_labels(v.log_scores) for v in tested]
+        elif method == "true-boundaries":
+            predictions[method] = [true_boundary_labels(v) for v in tested]
         elif method == "hmm":
             hmm = fit_counted_hmm(training, len(dataset.labels), dataset.background, settings)
             fitted["hmm_weight"] = hmm.weight
@@ -86,6 +93,18 @@ def run_fold(dataset: ScoredDataset, test: Sequence[int], settings: SegmenterSet
             predictions[method] = [segmenter.predict(v.log_scores) for v in tested]
         seconds[method] = time.perf_counter() - start
     return {"fitted": fitted, "predictions": predictions, "seconds": seconds}
+
+
+def true_boundary_labels(video: ScoredVideo) -> NDArray[np.intp]:
+    """(T,): each true segment labelled with the class of its highest summed log-score (the
+    ``true-boundaries`` diagnostic of :data:`METHODS`)."""
+    if video.truth is None:
+        raise SegmentRunError(f"video {video.name!r}: true-boundaries needs its labels")
+    predicted = np.empty_like(video.truth)
+    for segment in labels_to_segments(video.truth):
+        frames = slice(segment.start, segment.end + 1)
+        predicted[frames] = int(np.argmax(video.log_scores[frames].sum(axis=0)))
+    return predicted
 
 
 def describe(segmenter: Segmenter) -> dict[str, object]:
@@ -112,7 +131,7 @@ def video_digest(video: ScoredVideo) -> str:
 
 
 def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterSettings | None = None,
-                   folds: str | int = "loo", methods: Sequence[str] = METHODS, executor: Executor | None = None,
+                   folds: str | int = "loo", methods: Sequence[str] = DEFAULT_METHODS, executor: Executor | None = None,
                    resume: bool = False, plots: bool = True, progress: Progress = lambda message: None) -> list[dict]:
     """Run the cross-validation of the module docstring on ``executor`` (entered by the caller;
     default this process); returns the ``summary.csv`` rows."""
