@@ -760,7 +760,9 @@ def build_parser() -> argparse.ArgumentParser:
     segment.add_argument("--background", default=None,
                          help="class left out of edit and F1 (default: NA for ikea-asm, none otherwise)")
     segment.add_argument("--downsample", type=int, default=10, help="frames per block decoded as one (default %(default)s)")
-    segment.add_argument("--durations", default="auto", help="duration family, or auto: by held-out likelihood")
+    segment.add_argument("--durations", default="auto",
+                         help="duration family (histogram, poisson, negative_binomial, lognormal), uniform (no "
+                              "duration term), or auto: the family of the best held-out likelihood (default)")
     segment.add_argument("--w-obs-grid", type=_weights, default=(0.025, 0.05, 0.1, 0.2, 0.4),
                          help="per-frame observation weights tried on the training videos (default %(default)s)")
     segment.add_argument("--no-bias", action="store_true", help="do not learn the per-class bias")

@@ -288,3 +288,9 @@ def test_the_true_boundaries_diagnostic_labels_each_true_segment_by_its_summed_s
                                                                   predicted[s.start] != predicted[s.start - 1]]
     for s in segments:
         assert (predicted[s.start:s.end + 1] == video.log_scores[s.start:s.end + 1].sum(axis=0).argmax()).all()
+
+
+def test_uniform_durations_leave_the_duration_term_out():
+    segmenter = fit_segmenter(simulated_dataset(4).videos, CLASSES, 0, dataclasses.replace(FAST, durations="uniform"))
+    assert segmenter.crf.duration_log_prob is None and segmenter.duration_family == "uniform"
+    assert segmenter.crf.w_dur == 1.0  # nothing to learn

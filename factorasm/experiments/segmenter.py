@@ -69,7 +69,8 @@ from factorasm.segmental import (
 from factorasm.segmental.learning import fit_weights
 
 Progress = Callable[[str], None]
-DURATION_CHOICES = ("auto", *DURATION_FAMILIES)
+DURATION_CHOICES = ("auto", *DURATION_FAMILIES, "uniform")
+"""``auto``: the family of the best held-out likelihood; ``uniform``: no duration term."""
 
 
 @dataclass(frozen=True)
@@ -198,7 +199,7 @@ def fit_segmenter(videos: Sequence[ScoredVideo], labels: Sequence[str], backgrou
     truth = [block_labels(v.truth, size) for v in videos]
     family, family_scores = choose_duration_family(truth, num_classes, settings)
     middle = settings.middle_weight
-    crf = fit_crf(truth, num_classes, durations=family, duration_smoothing=settings.duration_smoothing,
+    crf = fit_crf(truth, num_classes, durations=None if family == "uniform" else family, duration_smoothing=settings.duration_smoothing,
                   transition_smoothing=settings.transition_smoothing, start="counted", end="counted",
                   w_obs=middle * size)
     progress(f"durations: {family} (held-out log-likelihood per family: "

@@ -139,6 +139,8 @@ def fit_weights(
     unknown = [n for n in names if n not in WEIGHT_NAMES]
     if unknown:
         raise SegmentalInputError(f"cannot learn {unknown}; choose from {', '.join(WEIGHT_NAMES)}")
+    if not names and not parameters:
+        raise SegmentalInputError("nothing to learn: name weights in `learn` or pass `parameters`")
     zero = [n for n in names if getattr(crf, n) <= 0]
     if zero:
         raise SegmentalInputError(f"{zero} start at 0; learning works on log w, so start them > 0")
@@ -147,12 +149,12 @@ def fit_weights(
     mask = torch.tensor([n in names for n in WEIGHT_NAMES])
     slots = torch.tensor([names.index(n) if n in names else 0 for n in WEIGHT_NAMES])
     produce = scores if callable(scores) else (lambda: scores)
-    optimiser = torch.optim.LBFGS([theta, *parameters], max_iter=max_steps, tolerance_change=tolerance,
-                                  line_search_fn="strong_wolfe")
+    optimiser = torch.optim.LBFGS([theta, *parameters] if names else list(parameters), max_iter=max_steps,
+                                  tolerance_change=tolerance, line_search_fn="strong_wolfe")
     history: list[float] = []
 
     def weights() -> torch.Tensor:
-        return torch.where(mask, torch.exp(theta[slots]), fixed)
+        return torch.where(mask, torch.exp(theta[slots]), fixed) if names else fixed
 
     def closure() -> torch.Tensor:
         optimiser.zero_grad()
