@@ -24,11 +24,12 @@ the training videos only (:func:`fit_segmenter`):
    per-video edit score and the pooled F1@50, background excluded) under Viterbi decoding;
    or, with ``learn_w_obs``, by the CLL of step 3 together with ``b`` and ``w_dur``.
 
-Why ``w`` is not learned by the CLL as well: a framewise classifier's consecutive frames are
-far from independent, so the CLL is maximised by a very small ``w`` (the calibrated model
-trusts durations and transitions, not the repeated evidence), whose Viterbi segmentation
-collapses to a few long segments (measured on IKEA ASM's ST-GCN: edit 3.6 against 27.8 at the
-default, README).
+Why ``w`` is not learned by the CLL as well (``learn_w_obs`` does it, for comparison): a framewise
+classifier's consecutive frames are far from independent, so the CLL is maximised by a very
+small ``w`` (the calibrated model trusts durations and transitions, not the repeated evidence),
+whose Viterbi segmentation collapses to a few long segments. Measured on IKEA ASM's ST-GCN
+outputs, 5 folds, 25-frame blocks: the CLL gives ``w`` = 0.0013 to 0.0015 per frame and edit
+6.4, F1@50 1.8; the grid chooses 0.1 and gives edit 35.8, F1@50 25.8 (README).
 
 A segmenter saves in the fitted-pipeline format (:mod:`~factorasm.experiments.pipeline_files`,
 kind ``segmenter``): ``pipeline.json`` holds the class names, the background, the settings, the
