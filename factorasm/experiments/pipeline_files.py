@@ -81,6 +81,9 @@ def write_folder(path: str | Path, kind: str, document: dict[str, object], array
         staging.chmod(0o755)
         (staging / "pipeline.json").write_text(json.dumps({**header, **document}, indent=1, allow_nan=False))
         np.savez(staging / "arrays.npz", **arrays)
+    except ValueError as error:  # a value JSON cannot hold (NaN, infinity)
+        shutil.rmtree(staging, ignore_errors=True)
+        raise PipelineError(f"{path}: cannot be written ({error})") from None
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
