@@ -140,3 +140,21 @@ def test_faces_on_the_bounding_box_point_outwards(part: str) -> None:
     top_of_body = _bottom_centre(geometry)[2] + BODY_HEIGHT
     ceiling = np.all(np.abs(triangles[:, :, 2] - (top_of_body - 1.6 * MM)) < 1e-6, axis=1)
     assert ceiling.any() and np.all(normals[ceiling, 2] < 0)
+
+
+def test_the_papers_block_set_is_a_2x2_and_a_2x4_brick_in_four_colours() -> None:
+    blocks = load_model(ROOT / "models" / "duplo_blocks.toml")
+    small = load_model(ROOT / "models" / "duplo.toml")
+    assert len(blocks.part_names) == 8
+    ldraw_colours = {"red": "#C91A09", "blue": "#0055BF", "green": "#237841", "yellow": "#F2CD37"}
+    for colour, code in ldraw_colours.items():
+        rgb = tuple(int(code[k:k + 2], 16) / 255 for k in (1, 3, 5))
+        assert blocks.part_type_of[f"{colour}_2x2"] == "brick_2x2" and blocks.part_type_of[f"{colour}_2x4"] == "brick_2x4"
+        assert blocks.part_colors[f"{colour}_2x2"] == blocks.part_colors[f"{colour}_2x4"] == rgb
+    # the same brick geometry as the small model (checked against LDraw above), contact by contact
+    for name, part_type in small.part_types.items():
+        mine = blocks.part_types[name]
+        assert [c.name for c in mine.contacts] == [c.name for c in part_type.contacts]
+        for a, b in zip(mine.contacts, part_type.contacts):
+            np.testing.assert_array_equal(a.pose, b.pose)
+

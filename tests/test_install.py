@@ -18,7 +18,7 @@ def test_a_built_wheel_runs_crossval_by_model_name_away_from_the_checkout(tmp_pa
     built = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
                             "--target", str(target), str(ROOT)], capture_output=True, text=True, check=False)
     assert built.returncode == 0, built.stderr
-    assert sorted(p.name for p in (target / "factorasm" / "models").iterdir()) == ["duplo.toml", "ikea_chair.toml"]
+    assert sorted(p.name for p in (target / "factorasm" / "models").iterdir()) == ["duplo.toml", "duplo_blocks.toml", "ikea_chair.toml"]
     assert not (target / "factorasm" / "models").is_symlink()
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

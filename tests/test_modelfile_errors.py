@@ -197,7 +197,7 @@ def test_duplicate_toml_key_is_a_syntax_error(tmp_path: Path) -> None:
 
 def test_unknown_top_level_key(tmp_path: Path) -> None:
     error, path = load_error(tmp_path, variant(('name = "pegs"\n', 'name = "pegs"\nversion = 2\n')))
-    assert_names(error, path, "version", "unknown key", "description, factors, mating, name, part_types, parts")
+    assert_names(error, path, "version", "unknown key", "description, factors, mating, name, part_colors, part_types, parts")
 
 
 def test_unknown_key_in_contact(tmp_path: Path) -> None:
@@ -545,3 +545,26 @@ def test_mating_not_an_array_of_tables(tmp_path: Path) -> None:
     text = variant(('name = "pegs"\n', 'name = "pegs"\nmating = "all"\n'), (BASE[BASE.index(RULE_1):], ""))
     error, path = load_error(tmp_path, text)
     assert_names(error, path, "mating", "array of tables")
+
+
+@pytest.mark.parametrize(
+    ("colors", "message"),
+    [
+        ('peg_9 = "#FF0000"', r"key 'part_colors.peg_9': not a part; parts: block_1, block_2, peg_1"),
+        ('peg_1 = "red"', r"key 'part_colors.peg_1': must be a colour \"#RRGGBB\" \(hex sRGB\), got 'red'"),
+        ('peg_1 = "#12345G"', r"key 'part_colors.peg_1': must be a colour"),
+        ("peg_1 = 7", r"key 'part_colors.peg_1': must be a colour"),
+    ],
+)
+def test_bad_part_colours_are_named(tmp_path: Path, colors: str, message: str) -> None:
+    path = write(tmp_path, variant(("[parts]", f"[part_colors]\n{colors}\n\n[parts]")))
+    with pytest.raises(ModelFileError, match=message):
+        load_model(path)
+
+
+def test_part_colours_are_srgb_triples_outside_the_fingerprint(tmp_path: Path) -> None:
+    coloured = load_model(write(tmp_path, variant(("[parts]", '[part_colors]\npeg_1 = "#FF8000"\n\n[parts]'))))
+    plain = load_model(write(tmp_path, BASE, "plain.toml"))
+    assert coloured.part_colors == {"peg_1": (1.0, 128 / 255, 0.0)} and plain.part_colors == {}
+    assert coloured.fingerprint == plain.fingerprint
+

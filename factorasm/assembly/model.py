@@ -52,9 +52,14 @@ class AssemblyModel:
         description: str = "",
         factor_specs: Mapping[str, Mapping[str, object]] | None = None,
         source: str | None = None,
+        part_colors: Mapping[str, tuple[float, float, float]] | None = None,
     ) -> None:
         self.name = name
         self.description = description
+        self.part_colors: dict[str, tuple[float, float, float]] = dict(part_colors or {})
+        unknown = sorted(set(self.part_colors) - set(parts))
+        if unknown:
+            raise ValueError(f"a colour for '{unknown[0]}', which is not a part; parts: {', '.join(parts)}")
         self.factor_specs: dict[str, dict[str, object]] = {k: dict(v) for k, v in (factor_specs or {}).items()}
         self.source = source
         self.part_types: dict[str, PartType] = dict(part_types)

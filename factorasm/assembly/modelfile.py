@@ -27,7 +27,7 @@ from factorasm.errors import ModelFileError
 from factorasm.geometry import frame_from_axes, make_pose, rotation_about
 
 _NAME = re.compile(r"^[A-Za-z0-9_.]+$")
-_TOP_KEYS = {"name", "description", "parts", "part_types", "mating", "factors"}
+_TOP_KEYS = {"name", "description", "parts", "part_types", "mating", "factors", "part_colors"}
 _TYPE_KEYS = {"contacts", "contact_grids", "symmetries", "mesh"}
 _CONTACT_KEYS = {"kind", "position", "normal", "x_axis"}
 _GRID_KEYS = {"prefix", "kind", "counts", "pitch", "center", "normal", "x_axis"}
@@ -154,10 +154,26 @@ def model_from_dict(raw: Mapping[str, Any], path: str | Path = "<model>") -> Ass
         for i, value in enumerate(_list_of_tables(reader, raw.get("mating", []), "mating"))
     ]
     factor_specs = _factor_specs(reader, raw.get("factors", {}))
+    colors = _part_colors(reader, raw.get("part_colors", {}), parts)
     try:
-        return AssemblyModel(name, part_types, parts, rules, description, factor_specs, str(path))
+        return AssemblyModel(name, part_types, parts, rules, description, factor_specs, str(path), colors)
     except ValueError as error:
         raise reader.fail("mating", str(error)) from None
+
+
+def _part_colors(reader: _Reader, value: Any, parts: Mapping[str, str]) -> dict[str, tuple[float, float, float]]:
+    """``[part_colors]``: part name = ``"#RRGGBB"`` (sRGB), the colour renderers give the part
+    (an appearance attribute: it does not enter the model's fingerprint)."""
+    colors = {}
+    for part, text in reader.table(value, "part_colors").items():
+        key = f"part_colors.{part}"
+        if part not in parts:
+            raise reader.fail(key, f"not a part; parts: {', '.join(parts)}")
+        if not (isinstance(text, str) and len(text) == 7 and text[0] == "#"
+                and all(c in "0123456789abcdefABCDEF" for c in text[1:])):
+            raise reader.fail(key, f"must be a colour \"#RRGGBB\" (hex sRGB), got {text!r}")
+        colors[part] = tuple(int(text[k:k + 2], 16) / 255.0 for k in (1, 3, 5))
+    return colors
 
 
 def _factor_specs(reader: _Reader, value: Any) -> dict[str, dict[str, Any]]:
