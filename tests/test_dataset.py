@@ -155,7 +155,7 @@ def test_manifest_errors_name_the_key_and_the_choices(written, chair):
         load_dataset(root)
     rewrite(model="missing.toml")  # a copied dataset whose model stayed behind: the manifest is named, and the way out
     with pytest.raises(DatasetFormatError, match="dataset.json, field 'model': names 'missing.toml': there is no file "
-                                                 ".* and no shipped model of that name \\(shipped: duplo, ikea_chair\\); "
+                                                 ".* and no shipped model of that name \\(shipped: duplo, duplo_blocks, ikea_chair\\); "
                                                  "pass the model file"):
         load_dataset(root)
     assert load_dataset(root, model=MODEL).model.fingerprint == chair.fingerprint  # given: it replaces the manifest's
