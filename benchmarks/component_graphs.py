@@ -46,7 +46,7 @@ from scipy import sparse
 
 from factorasm.assembly import AssemblyState
 from factorasm.assembly.symmetry import state_variants
-from factorasm.data.observations import PoseObservations
+from factorasm.data.format.observations import PoseObservations
 from factorasm.factors.base import same_model
 from factorasm.factors.components import Component, ComponentIndex
 from factorasm.factors.evidence import LOG_2PI, log_prior_volume

@@ -1,7 +1,7 @@
 """``factorasm bench crossval``: wall time of the full leave-one-video-out run per executor.
 
 The twin (``seed``; ``knobs`` change it, as ``--knob`` does) is written once into a scratch
-folder (timed apart, with :func:`factorasm.data.synthetic.simulate_ikea_chair`), then the whole
+folder (timed apart, with :func:`factorasm.twins.simulate_ikea_chair`), then the whole
 run (preparation, folds and outputs, plots included) runs once per executor (kind, workers)
 of ``executors``, side by side in one process, into fresh folders; and whether every executor
 gave the same predictions and metrics. Executors run in the order given: the first one's time
@@ -17,10 +17,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from factorasm.assembly import load_model
-from factorasm.data.dataset import load_dataset
-from factorasm.data.synthetic import TwinConfig, simulate_ikea_chair
+from factorasm.data.format.dataset import load_dataset
+from factorasm.twins import TwinConfig, simulate_ikea_chair
 from factorasm.experiments.crossval import CrossvalPlan, run_crossval
-from factorasm.experiments.executors import make_executor
+from factorasm.executors import make_executor
 from factorasm.experiments.outputs import load_fold_results
 
 

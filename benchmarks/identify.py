@@ -42,8 +42,8 @@ from numpy.typing import NDArray
 from benchmarks.twin import VideoFrames, simulate_twin, video_frames
 from factorasm.assembly import AssemblyState, StateVocabulary, load_model, reachable_states
 from factorasm.assembly.labels import state_sequence
-from factorasm.data.observations import PoseObservations
-from factorasm.data.synthetic import TwinConfig
+from factorasm.data.format.observations import PoseObservations
+from factorasm.twins import TwinConfig
 from factorasm.factors import Factor, PairwiseTranslationFactor, PoseGraphFactor, factors_from_model
 
 CHAIR_MODEL = Path(__file__).resolve().parents[1] / "models" / "ikea_chair.toml"

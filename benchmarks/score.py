@@ -45,7 +45,7 @@ from benchmarks.timing import Timing, interleaved, rounded, timed
 from benchmarks.twin import simulate_twin, video_frames
 from factorasm.assembly import AssemblyState, StateVocabulary, load_model, reachable_states
 from factorasm.assembly.symmetry import state_variants
-from factorasm.data.synthetic import TwinConfig
+from factorasm.twins import TwinConfig
 from factorasm.factors import PoseGraphFactor, factors_from_model
 
 CHAIR_MODEL = Path(__file__).resolve().parents[1] / "models" / "ikea_chair.toml"

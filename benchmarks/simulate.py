@@ -4,7 +4,7 @@ Generates the twin (the defaults, or ``videos`` of them; ``knobs`` as ``--knob``
 scratch folder with ``workers`` processes and reports the wall time, the core-seconds per
 video (wall x workers / videos), the disk use by kind of file (RGB PNGs, depth PNGs, IMU tables,
 the rest) in all and per video, the stored frames per video, and the twin's statistics beside
-the paper's (:mod:`factorasm.data.synthetic.blocks.statistics`). Then, side by side in this
+the paper's (:mod:`factorasm.twins.blocks.statistics`). Then, side by side in this
 process on one scene of the twin, the renderer's costs: a shaded render, a three-sub-frame
 motion-blurred render with the sensor model, and an instance count (best and median of
 ``repeats``). Targets (issue 14): the default twin in under 10 minutes on a 2-core machine, at
@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.timing import interleaved
-from factorasm.data.synthetic.blocks.config import BlocksTwinConfig
-from factorasm.data.synthetic.blocks.statistics import blocks_statistics
-from factorasm.data.synthetic.blocks.twin import SceneTrack, simulate_duplo_blocks, simulate_video
-from factorasm.data.synthetic.rgbd import RGBDCamera, SceneRenderer
-from factorasm.data.synthetic.structured_light import SensorEffects, sense
+from factorasm.twins.blocks.config import BlocksTwinConfig
+from factorasm.twins.blocks.statistics import blocks_statistics
+from factorasm.twins.blocks.twin import SceneTrack, simulate_duplo_blocks, simulate_video
+from factorasm.twins.blocks.rgbd import RGBDCamera, SceneRenderer
+from factorasm.twins.blocks.structured_light import SensorEffects, sense
 
 KINDS = {"rgb_png": "rgb", "depth_png": "depth", "imu_csv": "imu_"}
 

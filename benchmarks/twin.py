@@ -1,11 +1,11 @@
 """Frames of the IKEA-chair twin as the recogniser sees them, for the benchmarks.
 
-The twin (:mod:`factorasm.data.synthetic`) is written to a folder in the dataset format and
-read back with :func:`factorasm.data.dataset.load_dataset`, so a benchmark sees exactly what
+The twin (:mod:`factorasm.twins`) is written to a folder in the dataset format and
+read back with :func:`factorasm.data.format.dataset.load_dataset`, so a benchmark sees exactly what
 ``factorasm crossval`` sees: the fused part poses of each video
-(:meth:`~factorasm.data.dataset.Dataset.part_observations`, the twin's own nuisance model:
+(:meth:`~factorasm.data.format.dataset.Dataset.part_observations`, the twin's own nuisance model:
 marker noise, occlusion, calibration errors, joint slack...) and the true state of each frame
-from the labels (:func:`factorasm.experiments.corpus.frame_states`), not frames drawn from a
+from the labels (:func:`factorasm.pipelines.corpus.frame_states`), not frames drawn from a
 factor's own generative model.
 """
 
@@ -18,10 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyState
-from factorasm.data.dataset import Dataset, Video, load_dataset
-from factorasm.data.observations import PoseObservations
-from factorasm.data.synthetic import TwinConfig, simulate_ikea_chair
-from factorasm.experiments.corpus import frame_states
+from factorasm.data.format.dataset import Dataset, Video, load_dataset
+from factorasm.data.format.observations import PoseObservations
+from factorasm.twins import TwinConfig, simulate_ikea_chair
+from factorasm.pipelines.corpus import frame_states
 
 
 @dataclass(frozen=True)

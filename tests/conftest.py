@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from factorasm.assembly import AssemblyModel, load_model, model_from_dict
-from factorasm.data.synthetic import FINISHED_CHAIR
+from factorasm.twins import FINISHED_CHAIR
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"

@@ -21,13 +21,13 @@ from benchmarks.symmetry import bench_symmetry
 from benchmarks.timing import interleaved
 from factorasm.assembly import symmetry
 from factorasm.assembly.labels import parse_paper_label, state_sequence
-from factorasm.data.simulated_poses import simulate_pose_observations
-from factorasm.data.synthetic import TwinConfig
+from factorasm.twins.common.simulated_poses import simulate_pose_observations
+from factorasm.twins import TwinConfig
 from factorasm.factors import PoseGraphFactor
 from factorasm.geometry.lie import adjoint, se3_exp, se3_log
 from factorasm.segmental import SemiMarkovCRF, Transitions
 from tests.conftest import CHAIR_BUILD, ROOT
-from tests.test_semimarkov import all_labellings, problems
+from tests.segmental.test_semimarkov import all_labellings, problems
 
 CHAIR = ROOT / "models" / "ikea_chair.toml"
 

@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 
 from factorasm.errors import FactorasmError
-from factorasm.experiments.executors import make_executor
+from factorasm.executors import make_executor
 
 SCRIPT = """
 import os, sys, time
 from pathlib import Path
-from factorasm.experiments.executors import make_executor
+from factorasm.executors import make_executor
 
 def task(folder, k):
     Path(folder, f"worker_{{k}}").write_text(str(os.getpid()))

@@ -1,2 +1,2 @@
 """Datasets: on-disk formats, loaders, readers of public annotation formats, and the synthetic
-twins (``factorasm.data.synthetic``) that write the format."""
+twins (``factorasm.twins``) that write the format."""

@@ -1,10 +1,10 @@
 """Applying a fitted pipeline to a dataset's videos, labelled or not, and writing what it decoded.
 
-``apply_pipeline`` decodes each video (:func:`~factorasm.experiments.pipeline.predict`) and
+``apply_pipeline`` decodes each video (:func:`~factorasm.pipelines.pipeline.predict`) and
 writes, under ``out``, the layout of :mod:`factorasm.experiments.predictions` (``states.csv``,
 ``actions.csv``, ``VIDEO/frames.csv``, ``VIDEO/labels.csv``), and, for the videos that have labels,
 ``metrics.csv``: one row per labelled video with the assembly and action accuracy, edit and
-overlap scores and F1@10/25/50 (:func:`~factorasm.experiments.actions.assembly_and_action_report`;
+overlap scores and F1@10/25/50 (:func:`~factorasm.evaluation.actions.assembly_and_action_report`;
 the true states outside the pipeline's vocabulary count as errors). Labels play no part in
 decoding; they are compared with its result afterwards. A video without detections is skipped
 (and said so); the others still decode.
@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from factorasm.data.dataset import Dataset, Video
-from factorasm.experiments.actions import ActionVocabulary, assembly_and_action_report
-from factorasm.experiments.corpus import frame_states
-from factorasm.experiments.outputs import atomic_write, csv_text
-from factorasm.experiments.pipeline import EmptyVideoError, Pipeline, PipelineError, predict
+from factorasm.data.format.dataset import Dataset, Video
+from factorasm.evaluation.actions import ActionVocabulary, assembly_and_action_report
+from factorasm.pipelines.corpus import frame_states
+from factorasm.files import atomic_write, csv_text
+from factorasm.pipelines.pipeline import EmptyVideoError, Pipeline, PipelineError, predict
 from factorasm.experiments.predictions import PredictedVideo, with_truth, write_predictions
 
 Progress = Callable[[str], None]

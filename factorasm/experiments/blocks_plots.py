@@ -10,8 +10,8 @@ import numpy as np
 
 from factorasm.assembly import AssemblyState
 from factorasm.assembly.labels import state_sequence
-from factorasm.data.dataset import Dataset, Video
-from factorasm.data.streams import state_segments
+from factorasm.data.format.dataset import Dataset, Video
+from factorasm.data.format.streams import state_segments
 from factorasm.errors import FactorasmError
 from factorasm.experiments.plots import _pyplot, _save
 

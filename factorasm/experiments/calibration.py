@@ -9,7 +9,7 @@ own spread over videos,
     L(knobs) = sum_m ((mean over seeds of metric m - paper_m) / paper_std_m)^2,
     m in {accuracy, edit score, overlap score}
 
-and the defaults of :class:`~factorasm.data.synthetic.TwinConfig` are the point of least loss.
+and the defaults of :class:`~factorasm.twins.TwinConfig` are the point of least loss.
 Calibration seeds and the seeds the README's tables report (``REPORTED_SEEDS``) are disjoint,
 so the tables measure the twin, not the seeds it was tuned on. Every run's figures are written
 to ``OUT/grid.csv`` as it finishes (a crashed calibration resumes where it stopped), the choice
@@ -30,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from factorasm.data.synthetic import TwinConfig, cached_twin, config_dict
-from factorasm.data.synthetic.cache import simulator_digest
+from factorasm.twins import TwinConfig, cached_twin, config_dict
+from factorasm.twins.cache import simulator_digest
 from factorasm.errors import FactorasmError
 from factorasm.experiments.crossval import CrossvalPlan, run_crossval
-from factorasm.experiments.executors import Executor
-from factorasm.experiments.protocol import FoldSettings
+from factorasm.executors import Executor
+from factorasm.pipelines.protocol import FoldSettings
 
 PAPER_ASSEMBLY = {"accuracy": (69.0, 13.3), "edit": (94.0, 9.0), "overlap": (51.8, 14.1)}
 """The paper's IKEA assembly row (its Table II): metric -> (mean, std over videos)."""

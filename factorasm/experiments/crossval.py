@@ -1,7 +1,7 @@
 """Cross-validation runs: the paper's leave-one-video-out protocol end to end, on disk.
 
 ``run_crossval`` prepares every video once (fused poses, frame truths, factor terms; in
-parallel), then runs the folds (:func:`~factorasm.experiments.protocol.run_fold`) on an
+parallel), then runs the folds (:func:`~factorasm.pipelines.protocol.run_fold`) on an
 executor and writes, under ``out``:
 
 - ``config.json``: model, data, factor and its parameters, fold settings, library versions;
@@ -33,21 +33,19 @@ from pathlib import Path
 import numpy as np
 
 from factorasm.assembly import StateVocabulary, load_model
-from factorasm.data.dataset import Dataset, load_dataset
+from factorasm.data.format.dataset import Dataset, load_dataset
 from factorasm.errors import FactorasmError
-from factorasm.experiments.actions import ActionVocabulary
-from factorasm.experiments.corpus import Corpus, candidate_states, prepare_video, single_step_moves
-from factorasm.experiments.executors import Executor
+from factorasm.evaluation.actions import ActionVocabulary
+from factorasm.pipelines.corpus import Corpus, candidate_states, prepare_video, single_step_moves
+from factorasm.executors import Executor
+from factorasm.files import atomic_write, csv_text, library_versions
 from factorasm.experiments.outputs import (
-    atomic_write,
-    csv_text,
-    library_versions,
     load_fold_results,
     result_record,
     summary_table,
     write_outputs,
 )
-from factorasm.experiments.protocol import FoldResult, FoldSettings, VideoData, run_fold
+from factorasm.pipelines.protocol import FoldResult, FoldSettings, VideoData, run_fold
 from factorasm.factors.base import Factor, factors_from_model
 
 Progress = Callable[[str], None]
@@ -202,7 +200,7 @@ def _prepare(dataset: Dataset, plan: CrossvalPlan, factor: Factor, candidates: S
 
 def prepare_videos(dataset: Dataset, factor: Factor, candidates: StateVocabulary, executor: Executor,
                    progress: Progress = lambda message: None) -> list[VideoData]:
-    """:func:`~factorasm.experiments.corpus.prepare_video` for each video of ``dataset`` (all
+    """:func:`~factorasm.pipelines.corpus.prepare_video` for each video of ``dataset`` (all
     labelled), in dataset order, on the executor (workers read the dataset from its folder)."""
     names = [v.name for v in dataset.videos]
     tasks = [(str(dataset.root), str(dataset.model_path), name, factor, candidates) for name in names]

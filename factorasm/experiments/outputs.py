@@ -9,20 +9,17 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io
 import json
-import os
-import platform
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from factorasm.assembly import AssemblyState
-from factorasm.experiments.actions import ActionVocabulary
-from factorasm.experiments.metrics import format_mean_std, pooled_f1_at_k
-from factorasm.experiments.protocol import FoldResult
+from factorasm.evaluation.actions import ActionVocabulary
+from factorasm.evaluation.metrics import format_mean_std, pooled_f1_at_k
+from factorasm.files import atomic_write, csv_text
+from factorasm.pipelines.protocol import FoldResult
 
 SUMMARY_COLUMNS = {"Accuracy": "accuracy", "Edit Score": "edit", "Overlap Score": "overlap"}
 """The paper's table columns and the metric each reports (``mean+/-std`` over test videos)."""
@@ -31,7 +28,7 @@ MEAN_F1_COLUMNS = {f"F1@{k} (mean over videos)": f"f1@{k}" for k in F1_THRESHOLD
 """Segmental F1 per video (Lea et al., CVPR 2017), ``mean+/-std`` over test videos."""
 POOLED_F1_COLUMNS = {f"F1@{k} (pooled over videos)": k for k in F1_THRESHOLDS}
 """Segmental F1 of the TP, FP and FN summed over every test video (MS-TCN's convention,
-:func:`~factorasm.experiments.metrics.pooled_f1_at_k`): one number, no spread."""
+:func:`~factorasm.evaluation.metrics.pooled_f1_at_k`): one number, no spread."""
 ROWS = ("assembly", "action")
 METRICS = ("accuracy", "edit", "overlap", "f1@10", "f1@25", "f1@50")
 
@@ -71,7 +68,7 @@ def summary_table(records: Sequence[dict[str, object]],
 
 def pooled_f1(records: Sequence[dict[str, object]], actions: ActionVocabulary) -> dict[str, dict[int, float]]:
     """``{row: {k: F1@k}}`` with the true positives, false positives and false negatives of
-    every test video summed before the F1 (:func:`~factorasm.experiments.metrics.pooled_f1_at_k`),
+    every test video summed before the F1 (:func:`~factorasm.evaluation.metrics.pooled_f1_at_k`),
     for the state labels (``"assembly"``) and the action labels derived from them (``"action"``),
     as the per-video metrics take them (no background label)."""
     labels = {"assembly": [(np.asarray(r["predicted"]), np.asarray(r["truth"])) for r in records]}
@@ -118,45 +115,3 @@ def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: Acti
 def short_name(state: AssemblyState) -> str:
     """A segment label: joint and component counts (``6j 2c``); ``predictions/states.csv`` has the joints."""
     return f"{len(state.joints)}j {len(state.components)}c"
-
-
-def csv_text(rows: Sequence[Sequence[object]]) -> str:
-    """Rows as CSV text (``\\n`` line ends)."""
-    buffer = io.StringIO()
-    csv.writer(buffer, lineterminator="\n").writerows(rows)
-    return buffer.getvalue()
-
-
-def atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
-def library_versions() -> dict[str, str]:
-    """The versions of the libraries whose numbers a run or a fitted pipeline depends on."""
-    import gtsam
-    import scipy
-    import torch
-
-    from factorasm import __version__
-
-    return {"factorasm": __version__, "python": platform.python_version(),
-            "numpy": np.__version__, "scipy": scipy.__version__, "torch": torch.__version__,
-            "gtsam": _gtsam_version(gtsam)}
-
-
-def _gtsam_version(gtsam: object) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("gtsam")
-    except PackageNotFoundError:
-        return str(getattr(gtsam, "__version__", "unknown"))

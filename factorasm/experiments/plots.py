@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly.labels import state_sequence
-from factorasm.data.dataset import Dataset, Video
+from factorasm.data.format.dataset import Dataset, Video
 from factorasm.segmental.segments import labels_to_segments
 
 

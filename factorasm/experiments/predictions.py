@@ -21,7 +21,7 @@ every frame (tested).
   ``num_components`` (single parts included) and ``joints`` (every joint,
   ``part.contact-part.contact@twist``, space-separated);
 - ``actions.csv``: ``action`` (the index frames use; equal up to symmetry, numbered in order of
-  first use, :class:`~factorasm.experiments.actions.ActionVocabulary`), ``kind`` (connect,
+  first use, :class:`~factorasm.evaluation.actions.ActionVocabulary`), ``kind`` (connect,
   disconnect, compound), ``added`` and ``removed`` joints;
 - ``VIDEO/frames.csv``: ``time`` (s), ``state``, ``name``, ``action`` (the step into the
   frame's segment), and where the video is labelled ``true_state``, ``true_name``,
@@ -41,8 +41,8 @@ from numpy.typing import NDArray
 from factorasm.assembly import Action, AssemblyState, StateVocabulary
 from factorasm.assembly.joints import Joint
 from factorasm.assembly.labels import LabelRow, rows_for_action, write_labels
-from factorasm.experiments.actions import ActionVocabulary, single_steps
-from factorasm.experiments.outputs import atomic_write, csv_text
+from factorasm.evaluation.actions import ActionVocabulary, single_steps
+from factorasm.files import atomic_write, csv_text
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ alone, ``"loo"``, or ``K`` round-robin groups), fits each method on the other vi
   out of edit and F1;
 - ``per_video.csv``: every metric per video and method;
 - ``predictions/METHOD/VIDEO.txt``: one predicted class name per frame (the ground-truth layout
-  of :mod:`factorasm.data.scores`), ``/`` in video names written ``__``;
+  of :mod:`factorasm.data.readers.scores`), ``/`` in video names written ``__``;
 - ``plots/VIDEO.png``: the true and predicted timelines of every method.
 
 :func:`apply_segmenter` decodes every video of a dataset, labelled or not, with a saved
@@ -34,13 +34,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.data.scores import ScoredDataset, ScoredVideo
+from factorasm.data.readers.scores import ScoredDataset, ScoredVideo
 from factorasm.errors import FactorasmError
-from factorasm.experiments.baselines import argmax_labels, fit_counted_hmm, hmmlearn_model
-from factorasm.experiments.executors import Executor
-from factorasm.experiments.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
-from factorasm.experiments.outputs import atomic_write, csv_text, library_versions
-from factorasm.experiments.segmenter import Segmenter, SegmenterSettings, fit_segmenter
+from factorasm.pipelines.baselines import argmax_labels, fit_counted_hmm, hmmlearn_model
+from factorasm.executors import Executor
+from factorasm.evaluation.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
+from factorasm.files import atomic_write, csv_text, library_versions
+from factorasm.pipelines.segmenter import Segmenter, SegmenterSettings, fit_segmenter
 from factorasm.segmental import labels_to_segments
 
 METHODS = ("argmax", "hmm", "semi-markov", "true-boundaries")

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyModel, AssemblyState
-from factorasm.data.observations import PoseObservations
+from factorasm.data.format.observations import PoseObservations
 from factorasm.errors import FactorConfigError, ModelFileError
 from factorasm.factors.terms import LinearTerms
 

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyState
-from factorasm.data.observations import PoseObservations
+from factorasm.data.format.observations import PoseObservations
 from factorasm.factors.base import Factor
 from factorasm.processes import check_main_guard, exit_with_parent
 

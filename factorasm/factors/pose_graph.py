@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyState
 from factorasm.assembly.symmetry import state_variants
-from factorasm.data.observations import PoseObservations
+from factorasm.data.format.observations import PoseObservations
 from factorasm.errors import FactorConfigError
 from factorasm.factors.base import Factor, check_choice, check_positive, register_factor, same_model
 from factorasm.factors.components import Component, ComponentIndex, ComponentKey

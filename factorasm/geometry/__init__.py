@@ -1,6 +1,8 @@
-"""SE(3) helpers shared by every layer: poses are 4x4 float64 arrays T_frame_body."""
+"""SE(3) helpers shared by every layer: poses are 4x4 float64 arrays T_frame_body.
 
-from factorasm.geometry.ldraw import LDrawGeometry, load_ldraw
+Readers of geometry files (LDraw, meshes) live in :mod:`factorasm.geometry.formats` and are not
+loaded by ``import factorasm.geometry``."""
+
 from factorasm.geometry.se3 import (
     Pose,
     frame_from_axes,
@@ -15,12 +17,10 @@ from factorasm.geometry.se3 import (
 )
 
 __all__ = [
-    "LDrawGeometry",
     "Pose",
     "frame_from_axes",
     "invert",
     "is_rigid",
-    "load_ldraw",
     "make_pose",
     "pose_difference",
     "poses_close",

@@ -1,0 +1,1 @@
+"""Readers of geometry files: LDraw parts (:mod:`.ldraw`) and triangle meshes (:mod:`.meshes`)."""

@@ -1,0 +1,115 @@
+"""A dataset made ready for cross-validation: per video, frame truths and factor terms.
+
+Frames are the video's detection times. The true state of a frame at time ``t`` is the state
+after every labelled action that ended by ``t`` (an action's effect holds from its end).
+
+**Candidates** (:func:`candidate_states`), the states every video's truth and factor terms
+index. Their order breaks exact score ties (argmax and the Viterbi backtrack keep the lowest
+index) and their stored labellings (representatives) are what the factors score, so neither
+may come from a video's labels, or a test video would reach its fold:
+
+- ``"open"``: the model's reachable states in the order of the breadth-first enumeration
+  (:func:`~factorasm.assembly.reachable_states`), with its representatives: a function of the
+  model alone, the same whatever any video's labels say.
+- ``"closed"``: the states some video's labels attest (each fold keeps its training videos'
+  ones, :func:`~factorasm.pipelines.protocol.fold_columns`), each stored as its
+  :func:`~factorasm.assembly.vocabulary.canonical_form` and indexed in
+  :func:`~factorasm.assembly.vocabulary.state_order_key` order. The set includes the test
+  videos' states (their frames need an index to be scored as out of vocabulary), but a fold
+  never selects them, and no state's representative or relative order depends on which video
+  showed it. Indices can shift when a test video's labels change (a state it alone shows
+  appears or goes); the predicted *states* do not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from factorasm.assembly import AssemblyModel, AssemblyState, StateVocabulary, reachable_states
+from factorasm.assembly.labels import state_sequence
+from factorasm.data.format.dataset import Dataset, Video
+from factorasm.errors import DatasetFormatError
+from factorasm.evaluation.actions import single_steps
+from factorasm.pipelines.protocol import VideoData
+from factorasm.factors.base import Factor
+
+MapFunction = Callable[[Callable, Sequence], list]
+
+
+@dataclass(frozen=True)
+class Corpus:
+    """``candidates`` (the states every video's truth and terms index), ``videos`` in dataset
+    order, and ``allowed`` (C, C) the single connect/disconnect moves between candidates."""
+
+    candidates: StateVocabulary
+    videos: list[VideoData]
+    allowed: NDArray[np.bool_]
+
+
+def frame_states(dataset: Dataset, video: Video, times: NDArray[np.float64]) -> list[AssemblyState]:
+    """The true state at each frame time (module docstring)."""
+    states = state_sequence(video.labels, dataset.model, source=video.folder / "labels.csv")
+    ends = sorted({row.end for row in video.labels})
+    return [states[int(np.searchsorted(ends, t, side="right"))] for t in times]
+
+
+def attested_states(dataset: Dataset) -> list[AssemblyState]:
+    """Every state some video's labels pass through, as labelled (repeats included)."""
+    return [state for v in dataset.videos
+            for state in state_sequence(v.labels, dataset.model, source=v.folder / "labels.csv")]
+
+
+def candidate_states(dataset: Dataset, vocabulary: str) -> StateVocabulary:
+    """The corpus candidates of ``vocabulary`` (module docstring): ``"closed"``, the attested
+    classes in canonical form and order; ``"open"``, the reachable enumeration, then any attested
+    class it lacks (none when the labels are valid: every valid state is reachable), in canonical
+    form and order."""
+    attested = attested_states(dataset)
+    if vocabulary == "closed":
+        return StateVocabulary.canonical(dataset.model, attested)
+    candidates = reachable_vocabulary(dataset.model)
+    for state in StateVocabulary.canonical(dataset.model, (s for s in attested if s not in candidates)):
+        candidates.add(state)
+    return candidates
+
+
+_REACHABLE: dict[str, tuple[AssemblyState, ...]] = {}
+
+
+def reachable_vocabulary(model: AssemblyModel) -> StateVocabulary:
+    """A new vocabulary of the model's reachable states in enumeration order
+    (:meth:`StateVocabulary.from_reachable`); the enumeration (seconds for the chair's 1,779
+    states) runs once per process and model, as the ablation prepares one corpus per factor."""
+    if model.fingerprint not in _REACHABLE:
+        _REACHABLE[model.fingerprint] = tuple(reachable_states(model))
+    return StateVocabulary(model, _REACHABLE[model.fingerprint])
+
+
+def single_step_moves(candidates: StateVocabulary) -> NDArray[np.bool_]:
+    """(C, C): whether one connection or one disconnection leads from candidate i to j."""
+    allowed = np.zeros((len(candidates), len(candidates)), dtype=bool)
+    for i, state in enumerate(candidates):
+        for _, successor in single_steps(state):
+            if successor in candidates:
+                allowed[i, candidates.index(successor)] = True
+    return allowed
+
+
+def prepare_video(dataset: Dataset, name: str, factor: Factor, candidates: StateVocabulary) -> VideoData:
+    """Fuse one video's part poses, label its frames, and compute the factor's terms for every
+    candidate state."""
+    video = next(v for v in dataset.videos if v.name == name)
+    if not video.labelled:
+        raise DatasetFormatError(video.folder / "labels.csv", 0, "(file)",
+                                 "no such file: cross-validation and fitting need labelled videos "
+                                 "(decode unlabelled ones with `factorasm apply`)")
+    times, observations = dataset.part_observations(video)
+    if not len(times):
+        raise DatasetFormatError(video.folder, 0, "(markers)", "no marker detections in any camera: nothing to fit on "
+                                 "(leave the video out of the manifest)")
+    truth = np.array([candidates.index(s) for s in frame_states(dataset, video, times)], dtype=np.intp)
+    return VideoData(name, times, truth, factor.linear_terms(observations, list(candidates)))
