@@ -50,7 +50,8 @@ from factorasm.data.format.observations import PoseObservations
 from factorasm.factors.base import same_model
 from factorasm.factors.components import Component, ComponentIndex
 from factorasm.factors.evidence import LOG_2PI, log_prior_volume
-from factorasm.geometry.lie import adjoint, inverse
+from factorasm.geometry.lie import adjoint
+from factorasm.geometry.se3 import invert
 
 Array = NDArray[np.float64]
 KEY = 0
@@ -72,7 +73,7 @@ class _SizeGroup:
     def __init__(self, columns: list[int], components: list[Component], covariance: Array) -> None:
         self.columns = np.array(columns)
         self.parts = np.array([c.parts for c in components])
-        self.inverse_offsets = inverse(np.stack([c.offsets for c in components]))
+        self.inverse_offsets = invert(np.stack([c.offsets for c in components]))
         self.noise: list[list[gtsam.noiseModel.Base]] = []
         normaliser = []
         for component in components:

@@ -1,8 +1,14 @@
-"""The README's Quick start commands are the ones CI runs."""
+"""The README's Quick start commands are the ones CI runs, and its main-job table is what the main job gives."""
 
 from __future__ import annotations
 
+import csv
+
+import pytest
+
 from tests.conftest import ROOT
+
+MODEL = ROOT / "models" / "ikea_chair.toml"
 
 TEST_COMMAND = 'python -m pip install torch==2.13.0 && python -m pip install -e ".[test]" && python -m pytest -q'
 MAIN_COMMAND = "python -m pip install torch==2.13.0 && python -m pip install -e . && factorasm crossval models/ikea_chair.toml"
@@ -18,3 +24,118 @@ def test_readme_quick_start_has_exactly_the_two_commands():
 def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert TEST_COMMAND in ci
+
+
+# ------------------------------------------------------------------ the main job's table
+
+MAIN_JOB_RECORD = ROOT / "benchmarks" / "results" / "main_job"
+FIGURES = "### Figures on the calibrated twin"
+
+
+def markdown_tables(text: str) -> list[list[list[str]]]:
+    """Every GitHub Markdown table in ``text``: rows of cells, header first, the ``|---|`` rule left out."""
+    tables, rows = [], []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            cells = [cell.strip() for cell in line.strip().strip("|").split("|")]
+            if not all(set(cell) <= {"-", ":"} for cell in cells):
+                rows.append(cells)
+        elif rows:
+            tables.append(rows)
+            rows = []
+    return tables
+
+
+def as_summary(rows: list[list[str]]) -> dict[str, dict[str, str]]:
+    """A summary table's rows (header first) as ``{row: {column: value}}``, ``±`` read as ``+/-``."""
+    header, *body = rows
+    return {row[0]: {column: cell.replace(" ± ", "+/-") for column, cell in zip(header[1:], row[1:])}
+            for row in body}
+
+
+def readme_main_job_table() -> dict[str, dict[str, str]]:
+    """The main job's table in the README's "Figures on the calibrated twin" (its header starts name, Accuracy)."""
+    section = (ROOT / "README.md").read_text().split(FIGURES, 1)[1].split("\n## ", 1)[0]
+    found = [table for table in markdown_tables(section) if table[0][:2] == ["name", "Accuracy"]]
+    assert len(found) == 1, f"{FIGURES} should hold one main-job table (name | Accuracy | ...), found {len(found)}"
+    return as_summary(found[0])
+
+
+def csv_summary(path) -> dict[str, dict[str, str]]:
+    with path.open(newline="") as stream:
+        return as_summary(list(csv.reader(stream)))
+
+
+def per_video(path) -> list[dict[str, str]]:
+    """A run's per_video.csv rows without the wall-time column ``seconds``."""
+    with path.open(newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    assert rows and "seconds" in rows[0]
+    return [{column: value for column, value in row.items() if column != "seconds"} for row in rows]
+
+
+@pytest.fixture(scope="module")
+def main_job(tmp_path_factory):
+    """The Quick start's main job, ``factorasm crossval models/ikea_chair.toml``, through its library
+    function: the pose graph (the model file's first factor), 18 leave-one-out folds, closed
+    vocabulary, semi-Markov decoding, on the cached seed-0 twin of the default configuration, two
+    local workers (results are identical across executors). About 40 s on two cores."""
+    from factorasm.executors import make_executor
+    from factorasm.experiments.crossval import CrossvalPlan, run_crossval
+    from factorasm.twins import cached_twin
+
+    out = tmp_path_factory.mktemp("main_job") / "run"
+    plan = CrossvalPlan(MODEL.resolve(), cached_twin(0).resolve(), "pose_graph", plots=False)
+    with make_executor("local", 2) as executor:
+        table = run_crossval(plan, out, executor)
+    return table, out
+
+
+def test_markdown_tables_and_summaries_are_read_cell_by_cell():
+    text = "intro\n| name | Accuracy |\n|---|---|\n| assembly | 77.0 ± 8.5 |\n\n| a |\n|---|\n| b |\n"
+    tables = markdown_tables(text)
+    assert tables == [[["name", "Accuracy"], ["assembly", "77.0 ± 8.5"]], [["a"], ["b"]]]
+    assert as_summary(tables[0]) == {"assembly": {"Accuracy": "77.0+/-8.5"}}
+
+
+def test_the_readme_main_job_table_is_what_the_main_job_gives(main_job):
+    table, out = main_job
+    assert readme_main_job_table() == table, "the README's main-job table differs from a fresh run of the main job"
+    assert csv_summary(out / "summary.csv") == table
+
+
+def test_the_main_job_record_is_what_the_main_job_gives(main_job):
+    table, out = main_job
+    assert csv_summary(MAIN_JOB_RECORD / "summary.csv") == table
+    assert per_video(MAIN_JOB_RECORD / "per_video.csv") == per_video(out / "per_video.csv")
+    printed = (MAIN_JOB_RECORD / "printed.txt").read_text()
+    assert as_summary(markdown_tables(printed)[0]) == table
+
+
+# ------------------------------------------------------------------ the 5-seed table
+
+SEEDS_RECORD = ROOT / "benchmarks" / "results" / "crossval_seeds" / "seeds.csv"
+SEED_COLUMNS = ("assembly_accuracy", "assembly_edit", "assembly_overlap", "assembly_f1@50",
+                "action_accuracy", "action_edit", "action_overlap")
+CELLS = {("pose graph", "semi-Markov"): "pose_graph-{}-segmental",
+         ("pose graph", "framewise argmax"): "pose_graph-{}-framewise",
+         ("paper's pairwise", "semi-Markov"): "pairwise_translation-{}-segmental",
+         ("paper's pairwise", "framewise argmax"): "pairwise_translation-{}-framewise"}
+
+
+def test_the_readme_seed_table_is_the_recorded_seeds_csv():
+    """Every row of the README's 5-seed table but the paper's is a cell of the record, to the digit
+    (``mean+/-std (+/-std over seeds)`` printed as ``mean ± std (std)``, the best row in bold)."""
+    section = (ROOT / "README.md").read_text().split(FIGURES, 1)[1].split("\n## ", 1)[0]
+    found = [table for table in markdown_tables(section) if table[0][:3] == ["factor", "decoding", "vocabulary"]]
+    assert len(found) == 1
+    with SEEDS_RECORD.open(newline="") as stream:
+        record = {row["cell"]: row for row in csv.DictReader(stream)}
+    shown = {}
+    for factor, decoding, vocabulary, *cells in found[0][1:]:
+        if factor.startswith("*"):
+            continue
+        cell = CELLS[factor, decoding].format(vocabulary)
+        shown[cell] = [c.strip("*").replace(" ± ", "+/-", 1).replace(" (", " (+/-") for c in cells]
+        assert record[cell]["seeds"] == "5"
+    assert shown == {cell: [record[cell][c] for c in SEED_COLUMNS] for cell in record}

@@ -13,12 +13,15 @@ another within one labelled interval; applying it removes first, then adds.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from factorasm.assembly.joints import Joint
 from factorasm.assembly.model import AssemblyModel
-from factorasm.assembly.state import AssemblyState, complete_joints, validate_joints
+from factorasm.assembly.validation import complete_joints, validate_joints
 from factorasm.errors import JointNotFoundError
+
+if TYPE_CHECKING:
+    from factorasm.assembly.state import AssemblyState
 
 ActionKind = Literal["connect", "disconnect", "compound", "none"]
 
@@ -90,7 +93,7 @@ class Action:
             )
         kept = state.joints - self.removed
         validate_joints(self.model, kept, self.added)
-        return AssemblyState(self.model, kept | self.added)
+        return state.with_joints(kept | self.added)
 
     def __call__(self, state: AssemblyState) -> AssemblyState:
         return self.apply(state)

@@ -145,7 +145,7 @@ def _check_row(path: Path, row: LabelRow, model: AssemblyModel) -> None:
 def write_labels(path: str | Path, rows: Iterable[LabelRow]) -> None:
     """Write rows in the on-disk format (times with microsecond precision, round-trip safe)."""
     with Path(path).open("w", newline="") as handle:
-        writer = csv.writer(handle)
+        writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(COLUMNS)
         for row in rows:
             writer.writerow(

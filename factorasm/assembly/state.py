@@ -5,37 +5,29 @@ every part's pose relative to any other follows from the joints along a path, an
 of joints must agree on it. Equality (``==``) and hashing are *labelled*: two states are equal
 when they hold the same joints. Equality up to the model's symmetries is
 :meth:`AssemblyState.canonical_key` (see :mod:`factorasm.assembly.symmetry`).
+
+What makes a set of joints valid is decided in :mod:`factorasm.assembly.validation`, below
+this module and :mod:`~factorasm.assembly.actions`; the actions and the symmetry functions make
+states through :meth:`AssemblyState.with_joints`, so imports run one way: validation, then
+actions and symmetry, then state.
 """
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable, Iterator
 from functools import cached_property
-from typing import TYPE_CHECKING
 
 import networkx as nx
 import numpy as np
 from numpy.typing import NDArray
 
+from factorasm.assembly.actions import Action
 from factorasm.assembly.joints import Joint
-from factorasm.assembly.model import ROTATION_TOL, TRANSLATION_TOL, AssemblyModel
-from factorasm.errors import (
-    ContactOccupiedError,
-    InconsistentGeometryError,
-    NotConnectedError,
-)
-from factorasm.geometry import Pose, pose_difference
-
-if TYPE_CHECKING:
-    from factorasm.assembly.actions import Action
-    from factorasm.assembly.symmetry import CanonicalKey
-
-_ENTRY_TOL = min(ROTATION_TOL, TRANSLATION_TOL) / 2
-"""Entry-wise bound under which two poses certainly agree within both tolerances."""
-
-Contact = tuple[str, str]
-"""A (part, contact) pair."""
+from factorasm.assembly.model import AssemblyModel
+from factorasm.assembly.symmetry import CanonicalKey
+from factorasm.assembly.validation import Contact, complete_joints, spanning_poses, validate_joints
+from factorasm.errors import NotConnectedError
+from factorasm.geometry import Pose
 
 
 class AssemblyState:
@@ -67,6 +59,14 @@ class AssemblyState:
         added = complete_joints(model, joints)
         validate_joints(model, frozenset(), added)
         return cls(model, added)
+
+    def with_joints(self, joints: frozenset[Joint]) -> AssemblyState:
+        """The state of the same model holding ``joints``, already validated (as ``__init__``).
+
+        The way :mod:`~factorasm.assembly.actions` and :mod:`~factorasm.assembly.symmetry` make
+        states (an applied action, a relabelled state) without importing this module.
+        """
+        return type(self)(self.model, joints)
 
     # -------------------------------------------------------------- structure
     @cached_property
@@ -153,7 +153,7 @@ class AssemblyState:
         """
         if not self.model.has_geometry:
             raise ValueError(f"model '{self.model.name}' has no contact geometry")
-        poses, _ = _spanning_poses(self.model, self.neighbours, root)
+        poses, _ = spanning_poses(self.model, self.neighbours, root)
         return poses
 
     def relative_pose(self, part_a: str, part_b: str) -> Pose:
@@ -176,27 +176,23 @@ class AssemblyState:
         _same_model(self, other)
         added = other.joints - self.joints
         validate_joints(self.model, self.joints, added)
-        return AssemblyState(self.model, self.joints | added)
+        return self.with_joints(self.joints | added)
 
     def difference(self, other: AssemblyState) -> AssemblyState:
         """The state with the joints of ``self`` that ``other`` lacks (plus what they engage)."""
         _same_model(self, other)
-        return AssemblyState(self.model, complete_joints(self.model, self.joints - other.joints))
+        return self.with_joints(complete_joints(self.model, self.joints - other.joints))
 
     def __or__(self, other: AssemblyState) -> AssemblyState:
         return self.union(other)
 
     def __sub__(self, other: AssemblyState) -> Action:
         """``b - a``: the action that turns state ``a`` into state ``b``."""
-        from factorasm.assembly.actions import Action
-
         _same_model(self, other)
         return Action(self.model, added=self.joints - other.joints, removed=other.joints - self.joints)
 
     def canonical_key(self) -> CanonicalKey:
         """A key that hashes and compares equal for states equal up to the model's symmetries."""
-        from factorasm.assembly.symmetry import CanonicalKey
-
         key = self.__dict__.get("_canonical_key")
         if key is None:
             key = self.__dict__["_canonical_key"] = CanonicalKey(self)
@@ -232,92 +228,3 @@ class AssemblyState:
 def _same_model(a: AssemblyState, b: AssemblyState) -> None:
     if a.model.fingerprint != b.model.fingerprint:
         raise ValueError(f"states of different models: '{a.model.name}' and '{b.model.name}'")
-
-
-def complete_joints(model: AssemblyModel, joints: Iterable[Joint]) -> frozenset[Joint]:
-    """Validate each joint against the model and add the contacts it engages (``engage_all``)."""
-    result: set[Joint] = set()
-    for joint in joints:
-        result |= model.engaged_joints(joint)
-    return frozenset(result)
-
-
-def validate_joints(model: AssemblyModel, base: frozenset[Joint], added: frozenset[Joint]) -> None:
-    """Check that ``base | added`` is a valid state, given that ``base`` already is one.
-
-    Raises ``ContactOccupiedError`` when an added joint uses a contact that another joint holds
-    (or re-adds a joint that is there) and ``InconsistentGeometryError`` when a cycle through an
-    added joint disagrees on a relative pose beyond ``ROTATION_TOL`` / ``TRANSLATION_TOL``.
-    """
-    occupancy: dict[Contact, Joint] = {end: j for j in base for end in j.ends}
-    for joint in sorted(added):
-        model.check_joint(joint)
-        for part, contact in joint.ends:
-            holder = occupancy.get((part, contact))
-            if holder is not None:
-                what = "already holds this joint" if holder == joint else f"is occupied by {holder}"
-                raise ContactOccupiedError(
-                    f"cannot connect {joint}: contact {part}.{contact} {what}; "
-                    f"disconnect it first"
-                )
-            occupancy[(part, contact)] = joint
-    if added and model.has_geometry:
-        _check_cycles(model, base | added, {p for j in added for p in j.parts})
-
-
-def _check_cycles(model: AssemblyModel, joints: frozenset[Joint], touched: set[str]) -> None:
-    """Every joint in the components of ``touched`` parts must agree with a spanning tree."""
-    neighbours: dict[str, list[Joint]] = {}
-    for joint in sorted(joints):
-        neighbours.setdefault(joint.part_a, []).append(joint)
-        neighbours.setdefault(joint.part_b, []).append(joint)
-    done: set[str] = set()
-    for root in sorted(touched):
-        if root in done:
-            continue
-        poses, parent = _spanning_poses(model, neighbours, root)
-        done |= poses.keys()
-        for part in poses:
-            for joint in neighbours.get(part, ()):
-                if part != joint.part_a:
-                    continue
-                predicted = poses[joint.part_a] @ model.joint_pose(joint)
-                if np.abs(predicted - poses[joint.part_b]).max() <= _ENTRY_TOL:
-                    continue
-                angle, distance = pose_difference(predicted, poses[joint.part_b])
-                if angle > ROTATION_TOL or distance > TRANSLATION_TOL:
-                    path = _tree_path(parent, joint.part_a) + _tree_path(parent, joint.part_b)
-                    raise InconsistentGeometryError(
-                        f"joint {joint} disagrees with the joints "
-                        f"[{', '.join(str(j) for j in dict.fromkeys(path))}] by "
-                        f"{np.degrees(angle):.3g} deg and {distance * 1000:.3g} mm: "
-                        f"this cycle of joints cannot close"
-                    )
-
-
-def _spanning_poses(
-    model: AssemblyModel, neighbours: dict[str, Iterable[Joint]] | dict[str, tuple[Joint, ...]], root: str
-) -> tuple[dict[str, Pose], dict[str, Joint]]:
-    """Breadth-first ``T_root_part`` for a component, and the tree joint reaching each part."""
-    poses: dict[str, Pose] = {root: np.eye(4)}
-    parent: dict[str, Joint] = {}
-    queue = deque([root])
-    while queue:
-        part = queue.popleft()
-        for joint in neighbours.get(part, ()):
-            other = joint.other(part)
-            if other not in poses:
-                poses[other] = poses[part] @ model.pose_from(joint, part)
-                parent[other] = joint
-                queue.append(other)
-    return poses, parent
-
-
-def _tree_path(parent: dict[str, Joint], part: str) -> list[Joint]:
-    """Tree joints from ``part`` up to the spanning tree's root."""
-    path = []
-    while part in parent:
-        joint = parent[part]
-        path.append(joint)
-        part = joint.other(part)
-    return path

@@ -22,6 +22,11 @@ How equivalence is decided (exact, not heuristic):
    components is exact because equivalence of components is an equivalence relation.
 
 The tests check both halves against brute-force enumeration of G on small models.
+
+Everything here is a function over plain states (their ``model``, ``joints``, ``components``,
+``neighbours`` and ``occupant``); a relabelled state is made by ``state.with_joints``, so this
+module never imports :mod:`factorasm.assembly.state` at run time (the state imports it for
+:meth:`~factorasm.assembly.AssemblyState.canonical_key`).
 """
 
 from __future__ import annotations
@@ -30,11 +35,14 @@ import hashlib
 import itertools
 import math
 from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING
 
 from factorasm.assembly.joints import Joint
 from factorasm.assembly.model import AssemblyModel
 from factorasm.assembly.parts import SymmetryElement
-from factorasm.assembly.state import AssemblyState
+
+if TYPE_CHECKING:
+    from factorasm.assembly.state import AssemblyState
 
 ComponentFingerprint = tuple[tuple[str, ...], tuple[tuple[tuple[str, int], ...], ...], str]
 
@@ -132,12 +140,8 @@ def state_fingerprint(state: AssemblyState) -> tuple[ComponentFingerprint, ...]:
 
 
 # ------------------------------------------------------------------ exact matching
-def map_joint(
-    model: AssemblyModel,
-    joint: Joint,
-    part_map: Mapping[str, str],
-    elements: Mapping[str, SymmetryElement],
-) -> Joint:
+def map_joint(model: AssemblyModel, joint: Joint, part_map: Mapping[str, str],
+              elements: Mapping[str, SymmetryElement]) -> Joint:
     """Image of ``joint`` under the relabelling ``(part_map, elements)``."""
     ends = []
     twist = joint.twist_deg
@@ -149,11 +153,8 @@ def map_joint(
     return Joint(a, ca, b, cb, twist)
 
 
-def relabel(
-    state: AssemblyState,
-    part_map: Mapping[str, str],
-    elements: Mapping[str, SymmetryElement] | None = None,
-) -> AssemblyState:
+def relabel(state: AssemblyState, part_map: Mapping[str, str],
+            elements: Mapping[str, SymmetryElement] | None = None) -> AssemblyState:
     """The state relabelled by a group element: parts renamed by ``part_map`` (a type-preserving
     bijection; missing parts map to themselves) and each part's contacts by ``elements[part]``
     (default identity). The result describes the same physical assembly.
@@ -167,7 +168,7 @@ def relabel(
             raise ValueError(f"part_map sends '{source}' to '{target}' of another type")
     identity = {p: model.type_of(p).group[0] for p in model.part_names}
     chosen = {**identity, **(elements or {})}
-    return AssemblyState(model, frozenset(map_joint(model, j, full_map, chosen) for j in state.joints))
+    return state.with_joints(frozenset(map_joint(model, j, full_map, chosen) for j in state.joints))
 
 
 def symmetry_group(model: AssemblyModel) -> Iterator[tuple[dict[str, str], dict[str, SymmetryElement]]]:
@@ -218,26 +219,17 @@ def components_equivalent(
     s: AssemblyState, component_s: tuple[str, ...], t: AssemblyState, component_t: tuple[str, ...]
 ) -> bool:
     """Whether a group element maps component ``component_s`` of ``s`` onto ``component_t`` of ``t``."""
-    model = s.model
     if len(component_s) != len(component_t):
         return False
     root = component_s[0]
-    root_type = model.type_of(root)
-    for image in component_t:
-        if model.part_type_of[image] != root_type.name:
-            continue
-        for element in root_type.group:
-            if _extend(s, t, {root: image}, {root: element}):
-                return True
-    return False
+    root_type = s.model.type_of(root)
+    images = [image for image in component_t if s.model.part_type_of[image] == root_type.name]
+    return any(_extend(s, t, {root: image}, {root: element})
+               for image in images for element in root_type.group)
 
 
-def _extend(
-    s: AssemblyState,
-    t: AssemblyState,
-    part_map: dict[str, str],
-    elements: dict[str, SymmetryElement],
-) -> bool:
+def _extend(s: AssemblyState, t: AssemblyState, part_map: dict[str, str],
+            elements: dict[str, SymmetryElement]) -> bool:
     """Backtracking step: extend a partial relabelling of one component of ``s`` into ``t``."""
     model = s.model
     for part in list(part_map):
@@ -266,13 +258,8 @@ def _extend(
     return True
 
 
-def _consistent(
-    s: AssemblyState,
-    t: AssemblyState,
-    part: str,
-    part_map: Mapping[str, str],
-    elements: Mapping[str, SymmetryElement],
-) -> bool:
+def _consistent(s: AssemblyState, t: AssemblyState, part: str, part_map: Mapping[str, str],
+                elements: Mapping[str, SymmetryElement]) -> bool:
     """Every joint between ``part`` and an already-mapped part maps onto a joint of ``t``."""
     for joint in s.neighbours[part]:
         if joint.other(part) in part_map and map_joint(s.model, joint, part_map, elements) not in t.joints:

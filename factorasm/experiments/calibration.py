@@ -33,7 +33,9 @@ import numpy as np
 from factorasm.twins import TwinConfig, cached_twin, config_dict
 from factorasm.twins.cache import simulator_digest
 from factorasm.errors import FactorasmError
-from factorasm.experiments.crossval import CrossvalPlan, run_crossval
+from factorasm.assembly.modelfile import resolve_model_path
+from factorasm.experiments.crossval import CrossvalPlan, chosen_factor, run_crossval
+from factorasm.experiments.run_folders import claim_folder
 from factorasm.executors import Executor
 from factorasm.pipelines.protocol import FoldSettings
 
@@ -41,6 +43,8 @@ PAPER_ASSEMBLY = {"accuracy": (69.0, 13.3), "edit": (94.0, 9.0), "overlap": (51.
 """The paper's IKEA assembly row (its Table II): metric -> (mean, std over videos)."""
 REPORTED_SEEDS = (0, 1, 2, 3, 4)
 CALIBRATION_SEEDS = (100, 101)
+PAPER_FACTOR = "pairwise_translation"
+"""The factor calibrated against by default: the paper's own feature."""
 DEFAULT_GRID: dict[str, tuple[float, ...]] = {
     "mate_fraction": (0.7, 0.8),
     "hand_occlusion": (0.25, 0.5),
@@ -87,12 +91,17 @@ def choose(rows: Sequence[Mapping[str, str]], knobs: Sequence[str]) -> dict[str,
     return best
 
 
-def calibrate(model: Path, out: Path, executor: Executor, grid: Mapping[str, Sequence[float]] = DEFAULT_GRID,
-              seeds: Sequence[int] = CALIBRATION_SEEDS, factor: str = "pairwise_translation",
+def calibrate(model: str | Path, out: str | Path, executor: Executor, grid: Mapping[str, Sequence[float]] = DEFAULT_GRID,
+              seeds: Sequence[int] = CALIBRATION_SEEDS, factor: str = PAPER_FACTOR,
               base: TwinConfig | None = None, cache: Path | None = None,
-              progress: Callable[[str], None] = lambda message: None) -> dict[str, object]:
+              progress: Callable[[str], None] = lambda message: None, overwrite: bool = False,
+              resume: bool = False) -> dict[str, object]:
     """Run the grid (module docstring) into ``out`` and return the chosen point; ``base``
-    (default :class:`TwinConfig`'s defaults) holds the knobs outside the grid."""
+    (default :class:`TwinConfig`'s defaults) holds the knobs outside the grid. ``out`` is
+    claimed first (:func:`~factorasm.experiments.run_folders.claim_folder`): a fresh folder,
+    ``overwrite`` (replace an earlier calibration) or ``resume`` (finish one: its finished runs
+    are kept, and its settings must be these)."""
+    model, out = resolve_model_path(model).resolve(), Path(out)
     base = base or TwinConfig()
     clash = sorted(set(seeds) & set(REPORTED_SEEDS))
     if clash:
@@ -100,11 +109,16 @@ def calibrate(model: Path, out: Path, executor: Executor, grid: Mapping[str, Seq
                                "calibrate on other seeds")
     if not seeds:
         raise CalibrationError("calibrate needs at least one seed")
+    chosen_factor(model, factor)
     knobs = list(grid)
+    unknown = sorted(set(knobs) - set(vars(base)))
+    if unknown:
+        raise CalibrationError(f"unknown twin knob {unknown[0]!r} in the grid (--grid); knobs: {', '.join(vars(base))}")
     try:
         configs = [replace(base, **point) for point in grid_points(grid)]
     except (TypeError, ValueError) as error:
         raise CalibrationError(f"bad grid {dict(grid)}: {error}") from None
+    claim_folder(out, overwrite, resume)
     _claim(out, {"base": config_dict(base), "factor": factor, "knobs": knobs,
                  "model_sha256": hashlib.sha256(model.read_bytes()).hexdigest(), "simulator": simulator_digest()})
     table = out / "grid.csv"
@@ -115,7 +129,7 @@ def calibrate(model: Path, out: Path, executor: Executor, grid: Mapping[str, Seq
             if (tuple(point.values()), seed) in done:
                 continue
             data = cached_twin(seed, config, cache, progress)
-            plan = CrossvalPlan(model.resolve(), data, factor, settings=FoldSettings(), plots=False)
+            plan = CrossvalPlan(model, data, factor, settings=FoldSettings(), plots=False)
             summary = run_crossval(plan, out / "runs" / f"point_{k:02d}_seed_{seed}", executor, resume=True)
             row = {**{n: str(v) for n, v in point.items()}, "seed": str(seed),
                    **{m: f"{_mean(summary['assembly'][c]):.2f}" for m, c in COLUMNS.items()}}

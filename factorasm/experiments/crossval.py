@@ -27,24 +27,32 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from factorasm.assembly import StateVocabulary, load_model
-from factorasm.data.format.dataset import Dataset, load_dataset
+from factorasm.data.format.dataset import Dataset
 from factorasm.errors import FactorasmError
 from factorasm.evaluation.actions import ActionVocabulary
-from factorasm.pipelines.corpus import Corpus, candidate_states, prepare_video, single_step_moves
+from factorasm.pipelines.corpus import (
+    Corpus,
+    cached_dataset,
+    candidate_states,
+    frame_states,
+    prepare_videos,
+    single_step_moves,
+)
 from factorasm.executors import Executor
 from factorasm.files import atomic_write, csv_text, library_versions
+from factorasm.text import counted
 from factorasm.experiments.outputs import (
     load_fold_results,
     result_record,
     summary_table,
     write_outputs,
 )
+from factorasm.pipelines.grid import grid_edge_warning
 from factorasm.pipelines.protocol import FoldResult, FoldSettings, VideoData, run_fold
 from factorasm.factors.base import Factor, factors_from_model
 
@@ -77,12 +85,12 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
     one). Raises :class:`CrossvalError` naming the failed folds (after writing every other
     fold) if any fold raises."""
     out = Path(out)
-    dataset = _load(str(plan.data), str(plan.model))
+    dataset = cached_dataset(plan.data, plan.model)
     factor = _factor(plan.model, dataset, plan.factor_name)
     groups = fold_groups([v.name for v in dataset.videos], plan.folds)
     _claim(out, _config(plan, dataset, factor, groups), resume)
     pending = [k for k in range(len(groups)) if not (out / "folds" / f"fold_{k:02d}.json").exists()]
-    progress(f"{out}: {len(groups)} folds, {len(pending)} to run")
+    progress(f"{out}: {counted(len(groups), 'fold')}, {len(pending)} to run")
     if pending:
         corpus = corpus or prepare_corpus(plan, executor, progress)
         _check_candidates(out, corpus.candidates, finished=len(pending) < len(groups))
@@ -92,23 +100,25 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
             raise CrossvalError(f"{len(failures)} of {len(groups)} folds failed; the others are in {out / 'folds'}; "
                                 + "; ".join(f"fold {k} ({', '.join(groups[k])}): {error!r}" for k, error in failures))
     results = load_fold_results(out)
-    grid = plan.settings.w_obs_grid
-    at_edge = [r["video"] for r in results if plan.settings.sequence_model and len(grid) > 1
-               and r["w_obs"] in (min(grid), max(grid))]
-    if at_edge:
-        progress(f"warning: {len(at_edge)} of {len(results)} folds fitted w_obs at the edge of its grid "
-                 f"({min(grid):g} to {max(grid):g}); widen it with --w-obs-grid")
+    chosen = {r["fold"]: r["w_obs"] for r in results}  # one weight per fold, whatever its number of videos
+    warning = grid_edge_warning(list(chosen.values()), plan.settings.w_obs_grid, "w_obs")
+    if warning is not None and plan.settings.sequence_model:
+        progress(f"warning: {warning}")
     actions = ActionVocabulary(StateVocabulary.from_json(dataset.model, out / "candidates.json"))
-    write_outputs(out, results, actions, plan.plots, dataset.frame_rate_hz)
+    videos = {v.name: v for v in dataset.videos}
+    labelled = {r["video"]: frame_states(dataset, videos[r["video"]], np.asarray(r["times"], dtype=np.float64))
+                for r in results if "times" in r and r["video"] in videos}
+    write_outputs(out, results, actions, plan.plots, dataset.frame_rate_hz, labelled)
     return summary_table(results, actions)
 
 
 def prepare_corpus(plan: CrossvalPlan, executor: Executor, progress: Progress = lambda message: None) -> Corpus:
     """Every video of ``plan.data`` prepared for ``plan``'s factor and vocabulary, on the executor."""
-    dataset = _load(str(plan.data), str(plan.model))
+    dataset = cached_dataset(plan.data, plan.model)
     factor = _factor(plan.model, dataset, plan.factor_name)
     candidates = candidate_states(dataset, plan.settings.vocabulary)
-    progress(f"preparing {len(dataset.videos)} videos for {factor.name} over {len(candidates)} candidate states")
+    progress(f"preparing {counted(len(dataset.videos), 'video')} for {factor.name} over "
+             f"{counted(len(candidates), 'candidate state')}")
     return _prepare(dataset, plan, factor, candidates, executor, progress)
 
 
@@ -126,16 +136,17 @@ def fold_groups(videos: Sequence[str], folds: str) -> list[list[str]]:
     return [list(videos[f::k]) for f in range(k)]
 
 
-def _load(root: str, model: str | None = None) -> Dataset:
-    """The dataset, with ``model`` (a model file) in place of its manifest's where given, loaded
-    once per process while its manifest is unchanged (workers prepare videos from the folder)."""
-    manifest = Path(root) / "dataset.json"
-    return _load_version(root, manifest.stat().st_mtime_ns if manifest.exists() else 0, model)
-
-
-@lru_cache(maxsize=4)
-def _load_version(root: str, manifest_mtime_ns: int, model: str | None) -> Dataset:
-    return load_dataset(root, model=model)
+def chosen_factor(model: str | Path, factor: str | None = None) -> str:
+    """``factor``, checked to be one the model file ``model`` declares (a ``[factors.NAME]``
+    table), or by default the first it declares; a :class:`CrossvalError` naming the declared ones."""
+    names = list(load_model(model).factor_specs)
+    if not names:
+        raise CrossvalError(f"model file {model} declares no [factors.NAME] table to score with")
+    chosen = factor or names[0]
+    if chosen not in names:
+        raise CrossvalError(f"model file {model} declares no factor {chosen!r}; "
+                            f"it declares: {', '.join(names)} (add a [factors.{chosen}] table)")
+    return chosen
 
 
 def _factor(model_path: Path, dataset: Dataset, name: str) -> Factor:
@@ -169,7 +180,8 @@ def _claim(out: Path, config: dict[str, object], resume: bool) -> None:
         earlier = json.loads(path.read_text())
         same = {k: v for k, v in earlier.items() if k != "versions"} == {k: v for k, v in config.items() if k != "versions"}
         if not resume:
-            raise CrossvalError(f"{out} already holds a run; pass --resume to finish it, or choose another --out")
+            raise CrossvalError(f"{out} already holds a run; pass --resume to finish it, --overwrite to replace it, "
+                                f"or choose another --out")
         if not same:
             changed = sorted(k for k in config if k != "versions" and earlier.get(k) != config[k])
             raise CrossvalError(f"{out} holds a run with another configuration (differs in: {', '.join(changed)}); "
@@ -196,25 +208,6 @@ def _prepare(dataset: Dataset, plan: CrossvalPlan, factor: Factor, candidates: S
     videos = prepare_videos(dataset, factor, candidates, executor, progress)
     allowed = single_step_moves(candidates) if plan.settings.vocabulary == "open" else np.zeros((0, 0), bool)
     return Corpus(candidates, videos, allowed)
-
-
-def prepare_videos(dataset: Dataset, factor: Factor, candidates: StateVocabulary, executor: Executor,
-                   progress: Progress = lambda message: None) -> list[VideoData]:
-    """:func:`~factorasm.pipelines.corpus.prepare_video` for each video of ``dataset`` (all
-    labelled), in dataset order, on the executor (workers read the dataset from its folder)."""
-    names = [v.name for v in dataset.videos]
-    tasks = [(str(dataset.root), str(dataset.model_path), name, factor, candidates) for name in names]
-    videos: dict[int, VideoData] = {}
-    for index, result in executor.run(_prepare_task, tasks):
-        if isinstance(result, BaseException):
-            raise CrossvalError(f"preparing video {names[index]} failed: {result!r}") from result
-        videos[index] = result
-        progress(f"prepared {len(videos)}/{len(names)} videos ({names[index]}: {len(result.times)} frames)")
-    return [videos[k] for k in range(len(names))]
-
-
-def _prepare_task(root: str, model: str, name: str, factor: Factor, candidates: StateVocabulary) -> VideoData:
-    return prepare_video(_load(root, model), name, factor, candidates)
 
 
 def _run_folds(corpus: Corpus, groups: list[list[str]], pending: list[int], factor: Factor,
@@ -287,7 +280,7 @@ def decode_video(plan: CrossvalPlan, video: str, executor: Executor | None = Non
                  progress: Progress = lambda message: None) -> tuple[FoldResult, VideoData, StateVocabulary]:
     """Fit on every other video of ``plan.data`` and decode ``video`` (one fold of
     :func:`run_crossval`, nothing written): the fold's result, the video and the candidates."""
-    dataset = _load(str(plan.data), str(plan.model))
+    dataset = cached_dataset(plan.data, plan.model)
     names = [v.name for v in dataset.videos]
     if video not in names:
         raise CrossvalError(f"no video {video!r} in {plan.data}; videos: {', '.join(names)}")

@@ -7,10 +7,9 @@ a temporary file beside it, then renamed into place, so a crash never leaves hal
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ import numpy as np
 from factorasm.assembly import AssemblyState
 from factorasm.evaluation.actions import ActionVocabulary
 from factorasm.evaluation.metrics import format_mean_std, pooled_f1_at_k
+from factorasm.experiments.predictions import PredictedVideo, write_predictions
 from factorasm.files import atomic_write, csv_text
 from factorasm.pipelines.protocol import FoldResult
 
@@ -78,9 +78,12 @@ def pooled_f1(records: Sequence[dict[str, object]], actions: ActionVocabulary) -
 
 
 def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: ActionVocabulary, plots: bool,
-                  frame_rate_hz: float | None = None) -> None:
+                  frame_rate_hz: float | None = None,
+                  labelled: Mapping[str, Sequence[AssemblyState]] | None = None) -> None:
     """``summary.csv``, ``per_video.csv``, ``predictions/`` (the layout of
-    :mod:`factorasm.experiments.predictions`) and (``plots``) ``plots/``."""
+    :mod:`factorasm.experiments.predictions`) and (``plots``) ``plots/``. ``labelled``: each
+    video's labelled states per frame (``frame_states``), so ``predictions/`` names states in the
+    variant the labels show; a video without an entry is named by the vocabulary's representatives."""
     table = summary_table(records, actions)
     header = list(table["assembly"])
     rows = [["name", *header]] + [[row, *(table[row][column] for column in header)] for row in ROWS]
@@ -93,12 +96,11 @@ def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: Acti
                       json.dumps(r["parameters"]), f"{r['seconds']:.2f}"]
                      + [f"{r['metrics'][row][metric]:.2f}" for row in ("assembly", "action") for metric in METRICS])
     atomic_write(out / "per_video.csv", csv_text(lines))
-    from factorasm.experiments.predictions import PredictedVideo, write_predictions
-
     step = 1.0 / frame_rate_hz if frame_rate_hz else 1.0  # runs written before records kept their times
     write_predictions(out / "predictions", actions.states, [
         PredictedVideo(r["video"], np.asarray(r.get("times", np.arange(len(r["predicted"])) * step), dtype=np.float64),
-                       np.asarray(r["predicted"], dtype=np.intp), np.asarray(r["truth"], dtype=np.intp))
+                       np.asarray(r["predicted"], dtype=np.intp), np.asarray(r["truth"], dtype=np.intp),
+                       (labelled or {}).get(r["video"]))
         for r in records])
     if plots:
         from factorasm.experiments.plots import plot_confusion, plot_segments

@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from factorasm.assembly.labels import state_sequence
 from factorasm.data.format.dataset import Dataset, Video
+from factorasm.text import counted
 from factorasm.segmental.segments import labels_to_segments
 
 
@@ -108,7 +109,7 @@ def plot_confusion(truths: Sequence[NDArray[np.intp]], predictions: Sequence[NDA
     axis.set_xlabel("predicted state")
     axis.set_ylabel("true state")
     figure.colorbar(image, ax=axis, fraction=0.046, label="share of the true state's frames")
-    axis.set_title(f"confusion over {len(truth)} frames", fontsize=9)
+    axis.set_title(f"confusion over {counted(len(truth), 'frame')}", fontsize=9)
     return _save(figure, out)
 
 

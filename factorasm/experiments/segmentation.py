@@ -40,6 +40,7 @@ from factorasm.pipelines.baselines import argmax_labels, fit_counted_hmm, hmmlea
 from factorasm.executors import Executor
 from factorasm.evaluation.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
 from factorasm.files import atomic_write, csv_text, library_versions
+from factorasm.text import counted
 from factorasm.pipelines.segmenter import Segmenter, SegmenterSettings, fit_segmenter
 from factorasm.segmental import labels_to_segments
 
@@ -151,8 +152,8 @@ def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterS
               "methods": list(methods), "settings": dataclasses.asdict(settings), "versions": library_versions()}
     _start_folder(out, config, resume)
     todo = [k for k, test in enumerate(plan) if not _fold_done(out, k, dataset, test)]
-    progress(f"{len(plan)} folds of {len(dataset.videos)} videos ({len(plan) - len(todo)} done before), "
-             f"methods {', '.join(methods)}")
+    progress(f"{counted(len(plan), 'fold')} of {counted(len(dataset.videos), 'video')} "
+             f"({len(plan) - len(todo)} done before), methods {', '.join(methods)}")
     failures = []
     bar = _bar(len(todo), "folds")
     for position, result in (executor or Executor()).run(run_fold, [(dataset, plan[k], settings, methods) for k in todo]):
@@ -183,8 +184,8 @@ def apply_segmenter(segmenter: Segmenter, dataset: ScoredDataset, out: str | Pat
         differing = next((k for k, (a, b) in enumerate(zip(dataset.labels, segmenter.labels)) if a != b),
                          min(len(dataset.labels), len(segmenter.labels)))
         raise SegmentRunError(f"{dataset.source}: its classes differ from the segmenter's at index {differing} "
-                              f"({len(dataset.labels)} classes against {len(segmenter.labels)}); the score columns "
-                              f"must be the classes the segmenter was fitted on, in order")
+                              f"({counted(len(dataset.labels), 'class')} against {len(segmenter.labels)}); the score "
+                              f"columns must be the classes the segmenter was fitted on, in order")
     if segmenter.classifier and segmenter.classifier != dataset.classifier:
         progress(f"warning: the segmenter was fitted on {segmenter.classifier!r} scores ({segmenter.data}); "
                  f"these are {dataset.classifier!r} scores")
@@ -199,7 +200,7 @@ def apply_segmenter(segmenter: Segmenter, dataset: ScoredDataset, out: str | Pat
         predicted[video.name] = {"semi-markov": segmenter.predict(video.log_scores)}
         bar.update()
     bar.close()
-    progress(f"decoded {len(predicted)} videos")
+    progress(f"decoded {counted(len(predicted), 'video')}")
     return write_results(out, dataclasses.replace(dataset, background=segmenter.background), predicted, False, progress)
 
 
@@ -240,9 +241,6 @@ def write_results(out: Path, dataset: ScoredDataset, predicted: dict[str, dict[s
     atomic_write(out / "summary.csv", csv_text([header, *[[_cell(r[h]) for h in header] for r in rows]]))
     if plots:
         _plot_all(out / "plots", dataset, labelled, predicted, progress)
-    for row in rows:
-        progress(f"{row['method']:>12}: accuracy {row['accuracy']:.1f}, edit {row['edit']:.1f}, F1@10/25/50 "
-                 + "/".join(f"{row[f'f1@{k}']:.1f}" for k in THRESHOLDS))
     return rows
 
 
@@ -265,7 +263,7 @@ def _plot_all(folder: Path, dataset: ScoredDataset, videos: Sequence[ScoredVideo
                        names=dataset.labels)
         bar.update()
     bar.close()
-    progress(f"wrote {len(videos)} timeline plots to {folder}")
+    progress(f"wrote {counted(len(videos), 'timeline plot')} to {folder}")
 
 
 # ------------------------------------------------------------------------------ the run folder

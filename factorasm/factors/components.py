@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyState, Joint
-from factorasm.geometry.lie import inverse
+from factorasm.geometry.se3 import invert
 
 ComponentKey = tuple[tuple[int, ...], frozenset[Joint]]
 
@@ -37,7 +37,7 @@ class Component:
 
     def relative(self, i: int, j: int) -> NDArray[np.float64]:
         """``T_i_j`` between local parts ``i`` and ``j``."""
-        return inverse(self.offsets[i]) @ self.offsets[j]
+        return invert(self.offsets[i]) @ self.offsets[j]
 
 
 class ComponentIndex:

@@ -40,11 +40,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from factorasm.geometry.se3 import invert
 from factorasm.geometry.lie import (
     ad,
     adjoint,
     closest_rotation,
-    inverse,
     left_jacobian_inverse_adjoint,
     se3_log,
 )
@@ -123,7 +123,7 @@ def rigid_component_evidence(
     from the Jacobians; beyond, the misfit's energy dwarfs that error.
     """
     pattern_of, component, seen_parts = _patterns(observed)
-    adjoints = adjoint(inverse(offsets[:, 0]))[component]  # (U, n, 6, 6)
+    adjoints = adjoint(invert(offsets[:, 0]))[component]  # (U, n, 6, 6)
     pattern_weights = seen_parts[..., None] * info  # (U, n, 6)
     stacked = adjoints.reshape(len(component), -1, 6)
     hessian = np.swapaxes(stacked, -1, -2) @ (pattern_weights.reshape(len(component), -1, 1) * stacked)
@@ -159,7 +159,7 @@ def _frame_block_evidence(offsets: Array, poses: Array, observed: NDArray[np.boo
     plausible = (count > 0) & (energy <= EXACT_HESSIAN_BELOW * np.maximum(count, 1))
     if plausible.any():
         which = np.nonzero(plausible)
-        jacobian = -left_jacobian_inverse_adjoint(residual[which], inverse(offsets[which[0], 0]))
+        jacobian = -left_jacobian_inverse_adjoint(residual[which], invert(offsets[which[0], 0]))
         stacked = jacobian.reshape(len(which[0]), -1, 6)
         exact = np.swapaxes(stacked, -1, -2) @ (weights[which].reshape(len(which[0]), -1, 1) * stacked)
         log_det[which] = np.linalg.slogdet(exact)[1]

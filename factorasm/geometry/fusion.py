@@ -18,7 +18,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from factorasm.errors import PoseInputError
-from factorasm.geometry.lie import chordal_mean, inverse, se3_log
+from factorasm.geometry.lie import chordal_mean, se3_log
+from factorasm.geometry.se3 import invert
 
 Array = NDArray[np.float64]
 
@@ -68,7 +69,7 @@ def fuse_pose_estimates(estimates: ArrayLike, valid: ArrayLike, weights: ArrayLi
     covariance = np.full((poses.shape[0], 6, 6), np.nan)
     several = count >= 2
     if several.any():
-        residual = se3_log(inverse(fused[several])[:, None] @ clean[several])  # (T', K, 6)
+        residual = se3_log(invert(fused[several])[:, None] @ clean[several])  # (T', K, 6)
         s = share[several]
         spread = np.einsum("tk,tki,tkj->tij", s, residual, residual)
         effective = 1.0 / (s**2).sum(axis=1)
@@ -117,6 +118,6 @@ def part_poses_from_markers(
     cameras = np.tile(np.eye(4), (num_cameras, 1, 1)) if camera_poses is None else np.asarray(camera_poses, dtype=np.float64)
     if cameras.shape != (num_cameras, 4, 4):
         raise PoseInputError(f"camera_poses must be ({num_cameras}, 4, 4), got {cameras.shape}")
-    estimates = cameras[None, :, None] @ np.where(present[..., None, None], poses, np.eye(4)) @ inverse(bundle)[None, None]
+    estimates = cameras[None, :, None] @ np.where(present[..., None, None], poses, np.eye(4)) @ invert(bundle)[None, None]
     w = None if weights is None else np.broadcast_to(np.asarray(weights, dtype=np.float64), present.shape).reshape(num_frames, -1)
     return fuse_pose_estimates(estimates.reshape(num_frames, -1, 4, 4), present.reshape(num_frames, -1), w)

@@ -134,17 +134,6 @@ def se3_log(pose: ArrayLike) -> Array:
     return out.reshape(*pose.shape[:-2], 6)
 
 
-def inverse(pose: ArrayLike) -> Array:
-    """(..., 4, 4) inverses of rigid transforms."""
-    pose = np.asarray(pose, dtype=np.float64)
-    out = np.zeros_like(pose)
-    rotation_t = np.swapaxes(pose[..., :3, :3], -1, -2)
-    out[..., :3, :3] = rotation_t
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rotation_t, pose[..., :3, 3])
-    out[..., 3, 3] = 1.0
-    return out
-
-
 def adjoint(pose: ArrayLike) -> Array:
     """(..., 6, 6) ``Ad_T = [[R, 0], [t^ R, R]]`` in the ``[omega, v]`` order."""
     pose = np.asarray(pose, dtype=np.float64)

@@ -23,10 +23,16 @@ def make_pose(rotation: ArrayLike | None = None, translation: ArrayLike | None =
     return pose
 
 
-def invert(pose: Pose) -> Pose:
-    """Inverse of a rigid transform: ``[R t; 0 1]^-1 = [R^T  -R^T t; 0 1]``."""
-    rotation_t = pose[:3, :3].T
-    return make_pose(rotation_t, -rotation_t @ pose[:3, 3])
+def invert(pose: ArrayLike) -> NDArray[np.float64]:
+    """(..., 4, 4) inverses of (..., 4, 4) rigid transforms: ``[R t; 0 1]^-1 = [R^T  -R^T t; 0 1]``
+    (one pose or any stack of them)."""
+    pose = np.asarray(pose, dtype=np.float64)
+    out = np.zeros_like(pose)
+    rotation_t = np.swapaxes(pose[..., :3, :3], -1, -2)
+    out[..., :3, :3] = rotation_t
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rotation_t, pose[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def rotation_about(axis: ArrayLike, angle: float) -> NDArray[np.float64]:

@@ -49,7 +49,7 @@ class CountedHMM:
 def fit_counted_hmm(videos: Sequence[ScoredVideo], num_classes: int, background: int | None,
                     settings: SegmenterSettings) -> CountedHMM:
     """Count start and transition frequencies over ``videos`` (smoothing
-    ``settings.transition_smoothing``) and choose the weight from ``settings.w_obs_grid`` and 1
+    ``settings.transition_smoothing``) and choose the weight from ``settings.w_frame_grid`` and 1
     (ties: the one nearest 1)."""
     transitions = np.full((num_classes, num_classes), settings.transition_smoothing)
     start = np.full(num_classes, settings.transition_smoothing)
@@ -59,7 +59,7 @@ def fit_counted_hmm(videos: Sequence[ScoredVideo], num_classes: int, background:
     hmm = CountedHMM(start / start.sum(), transitions / transitions.sum(axis=1, keepdims=True), 1.0)
     scores = [check_scores(v.log_scores, num_classes) for v in videos]
     truth = [v.truth for v in videos]
-    grid = sorted({*settings.w_obs_grid, 1.0})
+    grid = sorted({*settings.w_frame_grid, 1.0})
     objective = {w: segmentation_objective([CountedHMM(hmm.start, hmm.transitions, w).predict(x, settings.floor)
                                             for x in scores], truth, background) for w in grid}
     best = max(grid, key=lambda w: (objective[w], -abs(np.log(w))))

@@ -19,25 +19,37 @@ may come from a video's labels, or a test video would reach its fold:
   never selects them, and no state's representative or relative order depends on which video
   showed it. Indices can shift when a test video's labels change (a state it alone shows
   appears or goes); the predicted *states* do not.
+
+**Preparing videos** (:func:`prepare_videos`): each video's fused part poses, frame truths and
+factor terms for every candidate (:func:`prepare_video`), on an executor whose workers read the
+dataset from its folder once per process (:func:`cached_dataset`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyModel, AssemblyState, StateVocabulary, reachable_states
 from factorasm.assembly.labels import state_sequence
-from factorasm.data.format.dataset import Dataset, Video
+from factorasm.data.format.dataset import Dataset, Video, load_dataset
 from factorasm.errors import DatasetFormatError
 from factorasm.evaluation.actions import single_steps
-from factorasm.pipelines.protocol import VideoData
+from factorasm.executors import Executor
 from factorasm.factors.base import Factor
+from factorasm.pipelines.files import PipelineError
+from factorasm.pipelines.protocol import VideoData
 
-MapFunction = Callable[[Callable, Sequence], list]
+Progress = Callable[[str], None]
+
+
+class PreparationError(PipelineError):
+    """A video that could not be prepared (:func:`prepare_videos`); names the video and the cause."""
 
 
 @dataclass(frozen=True)
@@ -113,3 +125,37 @@ def prepare_video(dataset: Dataset, name: str, factor: Factor, candidates: State
                                  "(leave the video out of the manifest)")
     truth = np.array([candidates.index(s) for s in frame_states(dataset, video, times)], dtype=np.intp)
     return VideoData(name, times, truth, factor.linear_terms(observations, list(candidates)))
+
+
+def prepare_videos(dataset: Dataset, factor: Factor, candidates: StateVocabulary, executor: Executor,
+                   progress: Progress = lambda message: None) -> list[VideoData]:
+    """:func:`prepare_video` for each video of ``dataset`` (all labelled), in dataset order, on
+    the executor (workers read the dataset from its folder, :func:`cached_dataset`). A video
+    whose preparation raises stops it with a :class:`PreparationError` naming the video."""
+    names = [v.name for v in dataset.videos]
+    tasks = [(str(dataset.root), str(dataset.model_path), name, factor, candidates) for name in names]
+    videos: dict[int, VideoData] = {}
+    for index, result in executor.run(_prepare_task, tasks):
+        if isinstance(result, BaseException):
+            raise PreparationError(f"preparing video {names[index]} failed: {result!r}") from result
+        videos[index] = result
+        progress(f"prepared {len(videos)}/{len(names)} videos ({names[index]}: {len(result.times)} frames)")
+    return [videos[k] for k in range(len(names))]
+
+
+def _prepare_task(root: str, model: str, name: str, factor: Factor, candidates: StateVocabulary) -> VideoData:
+    return prepare_video(cached_dataset(root, model), name, factor, candidates)
+
+
+def cached_dataset(root: str | Path, model: str | Path | None = None) -> Dataset:
+    """The dataset of the folder ``root``, with ``model`` (a model file) in place of its
+    manifest's where given, loaded once per process while its manifest is unchanged (its
+    modification time is part of the cache key), as workers prepare videos from the folder."""
+    manifest = Path(root) / "dataset.json"
+    return _load_version(str(root), manifest.stat().st_mtime_ns if manifest.exists() else 0,
+                         None if model is None else str(model))
+
+
+@lru_cache(maxsize=4)
+def _load_version(root: str, manifest_mtime_ns: int, model: str | None) -> Dataset:
+    return load_dataset(root, model=model)

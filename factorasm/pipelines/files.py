@@ -4,15 +4,19 @@ A fitted pipeline is a folder (no pickle; arrays are read with ``allow_pickle=Fa
 
 - ``pipeline.json``: ``format`` (:data:`FORMAT`), ``format_version`` (:data:`FORMAT_VERSION`),
   ``kind`` (:data:`KINDS`: an ``assembly`` pipeline of ``factorasm fit``, a ``segmenter`` of
-  ``factorasm segment --save``; a file without ``kind`` is an assembly pipeline), the library
-  versions that wrote it, and what the kind stores;
+  ``factorasm segment --save``; a file without ``kind`` is an assembly pipeline), ``versions``
+  (the library versions that wrote it, with ``format_version``), ``segmental`` (the segmental
+  model's weights and transition layout, :func:`crf_arrays`; ``null`` for none), and what the
+  kind stores;
 - ``arrays.npz``: its arrays, among them the segmental model's (:func:`crf_arrays`):
   transition edges ``transition_src``, ``transition_dst``, ``transition_weight``, ``start``,
   ``end``, ``max_duration`` and, for a fitted duration table, ``duration_log_prob``.
 
-:func:`write_folder` writes one atomically; :func:`read_document` reads ``pipeline.json`` and
-refuses another format, a newer version or another kind with a :class:`PipelineError` naming
-the file; :func:`read_arrays` and :func:`crf_from_arrays` read the arrays back.
+:func:`write_fitted` writes one atomically; :func:`read_header` reads ``pipeline.json`` and
+refuses another format, a newer version or a kind this version does not know, with a
+:class:`PipelineError` naming the file; :func:`read_fitted` also checks the kind and turns a
+missing or mistyped field into a :class:`PipelineError` naming the file; :func:`read_segmental`
+reads the arrays and the segmental model back.
 """
 
 from __future__ import annotations
@@ -21,7 +25,9 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -32,11 +38,23 @@ FORMAT = "factorasm-pipeline"
 FORMAT_VERSION = 2
 """1: assembly pipelines only; 2: adds ``kind`` (segmenters). Version 1 files read as assembly pipelines."""
 KINDS = {"assembly": "factorasm fit / factorasm apply", "segmenter": "factorasm segment --save / --pipeline"}
+"""Each kind of fitted pipeline and the commands that write / read it."""
 CRF_ARRAYS = ("transition_src", "transition_dst", "transition_weight", "start", "end", "max_duration")
+Fitted = TypeVar("Fitted")
 
 
 class PipelineError(FactorasmError):
     """A pipeline that cannot be fitted, written, read or applied; the message says why."""
+
+
+class UnknownKindError(PipelineError):
+    """A ``pipeline.json`` whose ``kind`` this version of factorasm does not know; names the
+    file, the kind and the kinds it knows (:data:`KINDS`)."""
+
+    def __init__(self, path: Path, kind: object) -> None:
+        self.path, self.kind = path, kind
+        super().__init__(f"{path}: kind {kind!r} is not one this factorasm reads; it reads: "
+                         + ", ".join(f"{name} ({tools})" for name, tools in KINDS.items()))
 
 
 def crf_arrays(crf: SemiMarkovCRF) -> tuple[dict[str, object], dict[str, np.ndarray]]:
@@ -62,6 +80,16 @@ def crf_from_arrays(arrays: dict[str, np.ndarray], fields: dict[str, object], nu
     return SemiMarkovCRF(transitions, arrays["start"], arrays["end"], arrays["max_duration"],
                          arrays.get("duration_log_prob"), w_obs=float(fields["w_obs"]),
                          w_seq=float(fields["w_seq"]), w_dur=float(fields["w_dur"]))
+
+
+def write_fitted(path: str | Path, kind: str, document: dict[str, object], crf: SemiMarkovCRF | None,
+                 arrays: dict[str, np.ndarray], versions: dict[str, str], overwrite: bool) -> Path:
+    """Write a fitted pipeline of ``kind`` to the folder ``path`` (module docstring): ``document``
+    with the header, ``versions`` (plus this ``format_version``) and the segmental model
+    ``crf``'s fields; ``arrays`` beside the model's arrays."""
+    fields, model_arrays = crf_arrays(crf) if crf is not None else (None, {})
+    document = {**document, "versions": {**versions, "format_version": str(FORMAT_VERSION)}, "segmental": fields}
+    return write_folder(path, kind, document, {**model_arrays, **arrays}, overwrite)
 
 
 def write_folder(path: str | Path, kind: str, document: dict[str, object], arrays: dict[str, np.ndarray],
@@ -93,14 +121,17 @@ def write_folder(path: str | Path, kind: str, document: dict[str, object], array
     return path
 
 
-def read_document(path: str | Path, kind: str) -> dict[str, object]:
-    """``pipeline.json`` of the folder ``path``, checked to be a pipeline of ``kind``."""
+def read_header(path: str | Path, expected: str | None = None) -> tuple[dict[str, object], str]:
+    """``pipeline.json`` of the folder ``path`` and its kind, checked to be a factorasm pipeline
+    of a version and a kind this factorasm reads (:class:`UnknownKindError` otherwise).
+    ``expected``: the kind the caller wants, for the message when the file is missing."""
     document_path = Path(path) / "pipeline.json"
     try:
         document = json.loads(document_path.read_text())
     except FileNotFoundError:
+        writers = [KINDS[expected]] if expected in KINDS else KINDS.values()
         raise PipelineError(f"{document_path}: no such file (is {path} a folder written by "
-                            f"{KINDS[kind].split(' / ')[0]}?)") from None
+                            f"{' or '.join(w.split(' / ')[0] for w in writers)}?)") from None
     except json.JSONDecodeError as error:
         raise PipelineError(f"{document_path}, line {error.lineno}: not JSON ({error.msg})") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
@@ -110,11 +141,45 @@ def read_document(path: str | Path, kind: str) -> dict[str, object]:
     if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
         raise PipelineError(f"{document_path}: format version {version!r}; this factorasm reads versions up to "
                             f"{FORMAT_VERSION} (upgrade factorasm)")
-    found = document.get("kind", "assembly")
+    kind = document.get("kind", "assembly")
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise UnknownKindError(document_path, kind)
+    return document, kind
+
+
+def read_document(path: str | Path, kind: str) -> dict[str, object]:
+    """``pipeline.json`` of the folder ``path``, checked (:func:`read_header`) to be a pipeline of ``kind``."""
+    document, found = read_header(path, kind)
     if found != kind:
-        use = KINDS.get(str(found), "an unknown tool")
-        raise PipelineError(f"{document_path}: a {found!r} pipeline (use {use}), not a {kind!r} one")
+        raise PipelineError(f"{Path(path) / 'pipeline.json'}: a {found!r} pipeline (use {KINDS[found]}), "
+                            f"not a {kind!r} one")
     return document
+
+
+def read_fitted(path: str | Path, kind: str, parse: Callable[[Path, dict[str, object]], Fitted]) -> Fitted:
+    """``parse(folder, document)`` of the folder ``path``'s checked ``pipeline.json``
+    (:func:`read_document`); a field that ``parse`` finds missing (``KeyError``) or of the
+    wrong type or shape (``TypeError``, ``ValueError``, ``AttributeError``) becomes a
+    :class:`PipelineError` naming the file."""
+    folder = Path(path)
+    document = read_document(folder, kind)
+    try:
+        return parse(folder, document)
+    except KeyError as error:
+        raise PipelineError(f"{folder / 'pipeline.json'}: missing field {error.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError) as error:
+        raise PipelineError(f"{folder / 'pipeline.json'}: unreadable {kind} pipeline "
+                            f"({type(error).__name__}: {error})") from None
+
+
+def read_segmental(path: Path, document: dict[str, object],
+                   num_states: int) -> tuple[SemiMarkovCRF | None, dict[str, np.ndarray]]:
+    """The segmental model of the folder ``path`` over ``num_states`` states (``None`` where
+    ``document["segmental"]`` is ``null``: no arrays are read) and the folder's arrays."""
+    if document["segmental"] is None:
+        return None, {}
+    arrays, arrays_path = read_arrays(path)
+    return crf_from_arrays(arrays, document["segmental"], num_states, arrays_path), arrays
 
 
 def read_arrays(path: str | Path) -> tuple[dict[str, np.ndarray], Path]:

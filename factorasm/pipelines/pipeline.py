@@ -2,10 +2,12 @@
 
 A pipeline is what one cross-validation fold learns (:func:`~factorasm.pipelines.protocol.fit_fold`:
 vocabulary, factor parameters, transitions, start/end priors, durations and weights), fitted on
-every video of a dataset, together with the model it was fitted for. :func:`fit` makes one,
-:func:`save` and :func:`load` keep it, :func:`predict` decodes a video with or without labels.
-Fitting on all videos but one and predicting that one gives exactly its cross-validation fold's
-predictions (tested).
+every video of a dataset, together with the model it was fitted for. It has the estimators'
+shape (:mod:`factorasm.pipelines`): :func:`fit` returns a frozen :class:`Pipeline`, whose
+:meth:`~Pipeline.predict` decodes a video with or without labels and :meth:`~Pipeline.save`
+writes it; :func:`load` (or :func:`factorasm.pipelines.load`, for any kind) reads it back.
+:func:`predict` and :func:`save` are the same as functions. Fitting on all videos but one and
+predicting that one gives exactly its cross-validation fold's predictions (tested).
 
 On disk a pipeline is a folder of the shared format (:mod:`~factorasm.pipelines.files`)
 of kind ``assembly``: ``pipeline.json`` holds the model file's text and its SHA-256, the
@@ -38,20 +40,17 @@ from factorasm.assembly.modelfile import model_from_dict
 from factorasm.data.format.dataset import Dataset, Video
 from factorasm.executors import Executor
 from factorasm.files import library_versions
-from factorasm.pipelines.files import (
-    FORMAT_VERSION,
-    PipelineError,
-    crf_arrays,
-    crf_from_arrays,
-    read_arrays,
-    read_document,
-    write_folder,
-)
-from factorasm.pipelines.protocol import FittedFold, FoldSettings, fit_fold
 from factorasm.factors.base import Factor, factors_from_model
+from factorasm.pipelines.corpus import candidate_states, prepare_videos, single_step_moves
+from factorasm.pipelines.files import FORMAT_VERSION, PipelineError, read_fitted, read_segmental, write_fitted
+from factorasm.pipelines.grid import GridEdgeWarning, grid_edge_warning
+from factorasm.pipelines.protocol import FittedFold, FoldSettings, fit_fold
+from factorasm.text import counted
 
 Progress = Callable[[str], None]
-__all__ = ["FORMAT_VERSION", "EmptyVideoError", "Pipeline", "PipelineError", "fit", "load", "predict", "save"]
+KIND = "assembly"
+"""The kind a pipeline's ``pipeline.json`` names (:data:`~factorasm.pipelines.files.KINDS`)."""
+__all__ = ["FORMAT_VERSION", "KIND", "EmptyVideoError", "Pipeline", "PipelineError", "fit", "load", "predict", "save"]
 
 
 class EmptyVideoError(PipelineError):
@@ -85,6 +84,31 @@ class Pipeline:
         return dataclasses.replace(self, fold=dataclasses.replace(self.fold, crf=crf),
                                    settings=dataclasses.replace(self.settings, end_states="any"))
 
+    def predict(self, dataset: Dataset, video: Video) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+        """Decode one video of ``dataset``: its frame times (T,) and the predicted state of each
+        frame (T,), indices into :attr:`states`. Labels are not read."""
+        if dataset.model.fingerprint != self.model.fingerprint:
+            raise PipelineError(f"{dataset.root}: the dataset's model {dataset.model_path} describes another assembly "
+                                f"than the pipeline's model {self.model.name!r}")
+        times, observations = dataset.part_observations(video)
+        if not len(times):
+            raise EmptyVideoError(f"{video.folder}: no marker detections to decode")
+        terms = self.factor.linear_terms(observations, list(self.states))
+        return times, self.fold.decode(terms)
+
+    def save(self, path: str | Path, overwrite: bool = False) -> Path:
+        """Write the pipeline to the folder ``path`` (module docstring), atomically. An existing
+        folder is refused unless ``overwrite``, and a folder that is not a pipeline's always."""
+        document = {
+            "model_sha256": self.model_sha256, "model_text": self.model_text, "model_name": self.model.name,
+            "factor": self.factor.name, "factor_values": self.fold.values,
+            "outlier_nats": repr(float(self.fold.outlier_nats)),
+            "settings": {**dataclasses.asdict(self.settings), "outlier_nats": repr(float(self.settings.outlier_nats))},
+            "states": [[list(_joint_row(j)) for j in state] for state in self.states],
+            "trained_on": list(self.trained_on),
+        }
+        return write_fitted(path, KIND, document, self.fold.crf, {}, self.versions, overwrite)
+
 
 def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSettings | None = None,
         executor: Executor | None = None, progress: Progress = lambda message: None) -> Pipeline:
@@ -94,9 +118,6 @@ def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSetti
     dataset's assembly. ``settings`` default to :class:`FoldSettings`' defaults. Videos are
     prepared on ``executor`` (default: this process)."""
     settings = settings or FoldSettings()
-    from factorasm.pipelines.corpus import candidate_states, single_step_moves
-    from factorasm.experiments.crossval import prepare_videos
-
     model = _model_from_text(model_text, "the model file")
     if model.fingerprint != dataset.model.fingerprint:
         raise PipelineError(f"the model file describes another assembly than the dataset's model {dataset.model_path}")
@@ -104,8 +125,8 @@ def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSetti
     if not labelled:
         raise PipelineError(f"{dataset.root} has no labelled video to fit on (no video folder has a labels.csv)")
     if len(labelled) < len(dataset.videos):
-        progress(f"left out {len(dataset.videos) - len(labelled)} unlabelled videos: "
-                 + ", ".join(v.name for v in dataset.videos if not v.labelled))
+        left_out = [v.name for v in dataset.videos if not v.labelled]
+        progress(f"left out {counted(len(left_out), 'unlabelled video')}: {', '.join(left_out)}")
     dataset = dataclasses.replace(dataset, videos=labelled)
     factor = _factor(model, factor_name, "the model file")
     candidates = candidate_states(dataset, settings.vocabulary)
@@ -113,78 +134,48 @@ def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSetti
     videos = prepare_videos(dataset, factor, candidates, executor or Executor(), progress)
     allowed = single_step_moves(candidates) if settings.vocabulary == "open" else None
     fold = fit_fold(videos, factor, len(candidates), settings, allowed)
-    if fold.crf is not None and len(settings.w_obs_grid) > 1 and fold.crf.w_obs in (min(settings.w_obs_grid),
-                                                                                   max(settings.w_obs_grid)):
-        message = (f"the fitted w_obs {fold.crf.w_obs:g} is at the edge of its grid "
-                   f"({min(settings.w_obs_grid):g} to {max(settings.w_obs_grid):g}): the best value may lie beyond it; "
-                   f"widen the grid (--w-obs-grid)")
-        warnings.warn(message, stacklevel=2)
+    message = grid_edge_warning([fold.crf.w_obs], settings.w_obs_grid, "w_obs") if fold.crf is not None else None
+    if message is not None:
+        warnings.warn(message, GridEdgeWarning, stacklevel=2)
         progress(f"warning: {message}")
     states = StateVocabulary(model, (candidates[int(c)] for c in fold.columns))
     positions = np.arange(len(states), dtype=np.intp)
     return Pipeline(model, model_text, factor, states, dataclasses.replace(fold, columns=positions), settings,
-                    tuple(v.name for v in dataset.videos), {**library_versions(), "format_version": str(FORMAT_VERSION)})
+                    tuple(v.name for v in dataset.videos), library_versions())
 
 
 def predict(pipeline: Pipeline, dataset: Dataset, video: Video) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
-    """Decode one video of ``dataset``: its frame times (T,) and the predicted state of each
-    frame (T,), indices into ``pipeline.states``. Labels are not read."""
-    if dataset.model.fingerprint != pipeline.model.fingerprint:
-        raise PipelineError(f"{dataset.root}: the dataset's model {dataset.model_path} describes another assembly "
-                            f"than the pipeline's model {pipeline.model.name!r}")
-    times, observations = dataset.part_observations(video)
-    if not len(times):
-        raise EmptyVideoError(f"{video.folder}: no marker detections to decode")
-    terms = pipeline.factor.linear_terms(observations, list(pipeline.states))
-    return times, pipeline.fold.decode(terms)
+    """:meth:`Pipeline.predict`: frame times (T,) and predicted states (T,) of one video of ``dataset``."""
+    return pipeline.predict(dataset, video)
 
 
-# ----------------------------------------------------------------------------------- on disk
 def save(pipeline: Pipeline, path: str | Path, overwrite: bool = False) -> Path:
-    """Write ``pipeline`` to the folder ``path`` (module docstring), atomically. An existing
-    folder is refused unless ``overwrite``."""
-    crf = pipeline.fold.crf
-    fields, arrays = crf_arrays(crf) if crf is not None else (None, {})
-    document = {
-        "versions": pipeline.versions,
-        "model_sha256": pipeline.model_sha256, "model_text": pipeline.model_text, "model_name": pipeline.model.name,
-        "factor": pipeline.factor.name, "factor_values": pipeline.fold.values,
-        "outlier_nats": repr(float(pipeline.fold.outlier_nats)),
-        "settings": {**dataclasses.asdict(pipeline.settings), "outlier_nats": repr(float(pipeline.settings.outlier_nats))},
-        "states": [[list(_joint_row(j)) for j in state] for state in pipeline.states],
-        "trained_on": list(pipeline.trained_on),
-        "segmental": fields,
-    }
-    return write_folder(path, "assembly", document, arrays, overwrite)
+    """:meth:`Pipeline.save`: write ``pipeline`` to the folder ``path``."""
+    return pipeline.save(path, overwrite)
 
 
 def load(path: str | Path) -> Pipeline:
-    """Read a pipeline written by :func:`save` (module docstring for what it refuses). The
-    factor must be registered (a custom factor's plugin imported) before loading."""
-    document_path = Path(path) / "pipeline.json"
-    document = read_document(path, "assembly")
-    try:
-        text = document["model_text"]
-        if hashlib.sha256(text.encode()).hexdigest() != document["model_sha256"]:
-            raise PipelineError(f"{document_path}: the stored model text does not match its model_sha256 (edited?)")
-        model = _model_from_text(text, str(document_path))
-        factor = _factor(model, document["factor"], str(document_path))
-        states = StateVocabulary(model, (AssemblyState.from_joints(model, (Joint(*row) for row in joints))
-                                         for joints in document["states"]))
-        raw = document["settings"]
-        settings = FoldSettings(**{**raw, "w_obs_grid": tuple(raw["w_obs_grid"]), "outlier_nats": float(raw["outlier_nats"])})
-        crf = None
-        if document["segmental"] is not None:
-            arrays, arrays_path = read_arrays(path)
-            crf = crf_from_arrays(arrays, document["segmental"], len(states), arrays_path)
-        fold = FittedFold(np.arange(len(states), dtype=np.intp), {k: float(v) for k, v in document["factor_values"].items()},
-                          crf, float(document["outlier_nats"]))
-        return Pipeline(model, text, factor, states, fold, settings, tuple(document["trained_on"]),
-                        dict(document["versions"]))
-    except KeyError as error:
-        raise PipelineError(f"{document_path}: missing field {error.args[0]!r}") from None
-    except (TypeError, ValueError, AttributeError) as error:  # a field of the wrong type or shape
-        raise PipelineError(f"{document_path}: unreadable pipeline ({type(error).__name__}: {error})") from None
+    """Read a pipeline written by :meth:`Pipeline.save` (module docstring for what it refuses).
+    The factor must be registered (a custom factor's plugin imported) before loading."""
+    return read_fitted(path, KIND, _from_document)
+
+
+def _from_document(folder: Path, document: dict[str, object]) -> Pipeline:
+    """The pipeline ``document`` (the folder's ``pipeline.json``) describes, with its arrays."""
+    where = str(folder / "pipeline.json")
+    text = document["model_text"]
+    if hashlib.sha256(text.encode()).hexdigest() != document["model_sha256"]:
+        raise PipelineError(f"{where}: the stored model text does not match its model_sha256 (edited?)")
+    model = _model_from_text(text, where)
+    factor = _factor(model, document["factor"], where)
+    states = StateVocabulary(model, (AssemblyState.from_joints(model, (Joint(*row) for row in joints))
+                                     for joints in document["states"]))
+    raw = document["settings"]
+    settings = FoldSettings(**{**raw, "w_obs_grid": tuple(raw["w_obs_grid"]), "outlier_nats": float(raw["outlier_nats"])})
+    crf, _ = read_segmental(folder, document, len(states))
+    fold = FittedFold(np.arange(len(states), dtype=np.intp), {k: float(v) for k, v in document["factor_values"].items()},
+                      crf, float(document["outlier_nats"]))
+    return Pipeline(model, text, factor, states, fold, settings, tuple(document["trained_on"]), dict(document["versions"]))
 
 
 def _model_from_text(text: str, where: str) -> AssemblyModel:

@@ -1,15 +1,22 @@
 """A semi-Markov segmenter over a framewise classifier's scores: fit on labelled videos, save,
 load, and segment videos nobody labelled.
 
+It has the estimators' shape (:mod:`factorasm.pipelines`): :func:`fit_segmenter` returns a
+frozen :class:`Segmenter`, whose :meth:`~Segmenter.predict` segments a (T, C) array of
+log-scores and :meth:`~Segmenter.save` writes it; :func:`load_segmenter` (or
+:func:`factorasm.pipelines.load`, for any kind) reads it back.
+
 Given per-frame log-scores ``x[t, c]`` of ``C`` classes (:mod:`factorasm.data.readers.scores`), the
 segmenter decodes the semi-Markov CRF of :mod:`factorasm.segmental` over blocks of ``K``
 frames (``K = downsample``):
 
     x_K[u, c] = mean_{t in block u} max(x[t, c], floor)  +  b[c]
 
-with ``w_obs = K * w`` for a per-frame observation weight ``w`` (so a block weighs what its
-frames weigh), and expands the decoded block labels back to frames. Everything is fitted on
-the training videos only (:func:`fit_segmenter`):
+with the CRF's observation weight ``w_obs = K * w_frame`` for a per-FRAME observation weight
+``w_frame`` (so a block weighs what its frames weigh; not the segment-level ``w_obs`` that
+:class:`~factorasm.pipelines.protocol.FoldSettings` grids for assembly pipelines), and expands
+the decoded block labels back to frames. Everything is fitted on the training videos only
+(:func:`fit_segmenter`):
 
 1. transitions, start and end priors counted over segments with Lidstone smoothing, and
    ``max_duration`` twice the longest training segment (:func:`~factorasm.segmental.fit_crf`);
@@ -20,20 +27,23 @@ the training videos only (:func:`fit_segmenter`):
    L-BFGS with exact posterior gradients, L2 ``l2`` on ``b`` and on the log of each learned
    weight), at the median per-frame weight of the grid, on at most ``learn_videos`` training
    videos (a seeded choice);
-4. ``w`` from ``w_obs_grid`` by the training videos' segmentation score (the mean of the
-   per-video edit score and the pooled F1@50, background excluded) under Viterbi decoding;
-   or, with ``learn_w_obs``, by the CLL of step 3 together with ``b`` and ``w_dur``.
+4. ``w_frame`` from ``w_frame_grid`` (default :data:`W_FRAME_GRID`) by the training videos'
+   segmentation score (the mean of the per-video edit score and the pooled F1@50, background
+   excluded) under Viterbi decoding; or, with ``learn_w_obs``, the CRF's ``w_obs`` by the CLL
+   of step 3 together with ``b`` and ``w_dur``.
 
-Why ``w`` is not learned by the CLL as well (``learn_w_obs`` does it, for comparison): a framewise
-classifier's consecutive frames are far from independent, so the CLL is maximised by a very
-small ``w`` (the calibrated model trusts durations and transitions, not the repeated evidence),
-whose Viterbi segmentation collapses to a few long segments. Measured on IKEA ASM's ST-GCN
-outputs, 5 folds, 25-frame blocks: the CLL gives ``w`` = 0.0013 to 0.0015 per frame and edit
+Why ``w_frame`` is not learned by the CLL as well (``learn_w_obs`` does it, for comparison): a
+framewise classifier's consecutive frames are far from independent, so the CLL is maximised by a
+very small weight (the calibrated model trusts durations and transitions, not the repeated
+evidence), whose Viterbi segmentation collapses to a few long segments. Measured on IKEA ASM's
+ST-GCN outputs, 5 folds, 25-frame blocks: the CLL gives ``w_frame`` = 0.0013 to 0.0015 and edit
 6.4, F1@50 1.8; the grid chooses 0.1 and gives edit 35.8, F1@50 25.8 (README).
 
 A segmenter saves in the fitted-pipeline format (:mod:`~factorasm.pipelines.files`,
 kind ``segmenter``): ``pipeline.json`` holds the class names, the background, the settings, the
 chosen family and weights and the videos it was fitted on; ``arrays.npz`` the CRF and ``bias``.
+Segmenters saved before issue 20 name the grid ``w_obs_grid`` and the fitted weight
+``w_obs_per_frame`` (:data:`RENAMED`); they load under today's names.
 """
 
 from __future__ import annotations
@@ -51,15 +61,7 @@ from factorasm.data.readers.scores import ScoredVideo
 from factorasm.errors import SegmentalInputError
 from factorasm.evaluation.metrics import edit_score, pooled_f1_at_k
 from factorasm.files import library_versions
-from factorasm.pipelines.files import (
-    FORMAT_VERSION,
-    PipelineError,
-    crf_arrays,
-    crf_from_arrays,
-    read_arrays,
-    read_document,
-    write_folder,
-)
+from factorasm.pipelines.files import PipelineError, read_fitted, read_segmental, write_fitted
 from factorasm.segmental import (
     DURATION_FAMILIES,
     SemiMarkovCRF,
@@ -72,6 +74,12 @@ from factorasm.segmental.learning import fit_weights
 Progress = Callable[[str], None]
 DURATION_CHOICES = ("auto", *DURATION_FAMILIES, "uniform")
 """``auto``: the family of the best held-out likelihood; ``uniform``: no duration term."""
+W_FRAME_GRID = (0.025, 0.05, 0.1, 0.2, 0.4)
+"""Per-frame observation weights ``w_frame`` tried when fitting (module docstring, step 4)."""
+KIND = "segmenter"
+"""The kind a segmenter's ``pipeline.json`` names (:data:`~factorasm.pipelines.files.KINDS`)."""
+RENAMED = {"w_obs_grid": "w_frame_grid", "w_obs_per_frame": "w_frame", "w_obs_objective": "w_frame_objective"}
+"""Names of settings and fitted values in segmenters saved before issue 20, and today's names."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +91,7 @@ class SegmenterSettings:
     duration_folds: int = 5
     duration_smoothing: float = 0.1
     transition_smoothing: float = 0.01
-    w_obs_grid: tuple[float, ...] = (0.025, 0.05, 0.1, 0.2, 0.4)
+    w_frame_grid: tuple[float, ...] = W_FRAME_GRID
     learn_bias: bool = True
     learn_w_obs: bool = False
     learn_videos: int = 30
@@ -100,8 +108,8 @@ class SegmenterSettings:
             ("duration_smoothing", np.isfinite(self.duration_smoothing) and self.duration_smoothing >= 0, "finite, >= 0"),
             ("transition_smoothing", np.isfinite(self.transition_smoothing) and self.transition_smoothing > 0,
              "finite, > 0 (a new video may make an unseen move)"),
-            ("w_obs_grid", len(self.w_obs_grid) >= 1 and all(np.isfinite(w) and w > 0 for w in self.w_obs_grid),
-             "one or more finite weights > 0"),
+            ("w_frame_grid", len(self.w_frame_grid) >= 1 and all(np.isfinite(w) and w > 0 for w in self.w_frame_grid),
+             "one or more finite per-frame weights > 0"),
             ("learn_videos", isinstance(self.learn_videos, int) and self.learn_videos >= 1, "an integer >= 1"),
             ("l2", np.isfinite(self.l2) and self.l2 >= 0, "finite, >= 0"),
             ("max_steps", isinstance(self.max_steps, int) and self.max_steps >= 1, "an integer >= 1"),
@@ -110,19 +118,27 @@ class SegmenterSettings:
         for name, valid, expected in checks:
             if not valid:
                 raise SegmentalInputError(f"segmenter setting {name} = {getattr(self, name)!r}: must be {expected}")
-        object.__setattr__(self, "w_obs_grid", tuple(sorted(float(w) for w in self.w_obs_grid)))
+        object.__setattr__(self, "w_frame_grid", tuple(sorted(float(w) for w in self.w_frame_grid)))
+
+    @classmethod
+    def from_saved(cls, saved: dict[str, object]) -> SegmenterSettings:
+        """The settings a saved ``dataclasses.asdict`` of them describes, also under the names
+        of segmenters and segment runs saved before issue 20 (:data:`RENAMED`)."""
+        return cls(**_renamed(saved))
 
     @property
     def middle_weight(self) -> float:
         """The grid's median (the lower middle of an even grid): where learning starts."""
-        return self.w_obs_grid[(len(self.w_obs_grid) - 1) // 2]
+        return self.w_frame_grid[(len(self.w_frame_grid) - 1) // 2]
 
 
 @dataclass(frozen=True)
 class Segmenter:
-    """A fitted segmenter (module docstring): ``crf`` over the ``labels`` (C,) at block rate,
-    ``bias`` (C,) added to the block scores, what was chosen while fitting, and (where the
-    caller says) the classifier and data folder it was fitted on."""
+    """A fitted segmenter (module docstring): ``crf`` over the ``labels`` (C,) at block rate
+    (its ``w_obs`` is ``downsample * w_frame``), ``bias`` (C,) added to the block scores, what
+    was chosen while fitting (``fitted``: ``w_frame``, ``w_frame_objective`` per grid value,
+    the duration family's held-out log-likelihoods, the CLL history), and (where the caller
+    says) the classifier and data folder it was fitted on."""
 
     labels: tuple[str, ...]
     background: int | None
@@ -145,6 +161,17 @@ class Segmenter:
         """(T,) class indices of a (T, C) array of log-scores."""
         blocks = self.crf.decode(self.block_scores(log_scores))
         return expand(blocks, self.settings.downsample, len(log_scores))
+
+    def save(self, path: str | Path, overwrite: bool = False) -> Path:
+        """Write the segmenter to the folder ``path`` (module docstring), atomically. An existing
+        folder is refused unless ``overwrite``, and a folder that is not a pipeline's always."""
+        document = {
+            "labels": list(self.labels), "background": self.background,
+            "settings": dataclasses.asdict(self.settings), "duration_family": self.duration_family,
+            "trained_on": list(self.trained_on), "fitted": self.fitted,
+            "classifier": self.classifier, "data": self.data,
+        }
+        return write_fitted(path, KIND, document, self.crf, {"bias": self.bias}, self.versions, overwrite)
 
 
 def check_scores(log_scores: NDArray[np.float64], num_classes: int) -> NDArray[np.float64]:
@@ -208,17 +235,17 @@ def fit_segmenter(videos: Sequence[ScoredVideo], labels: Sequence[str], backgrou
     crf, bias, history = _learn_bias_and_durations(crf, scores, truth, settings)
     fitted: dict[str, object] = {"duration_log_likelihood": family_scores, "cll_history": history}
     if settings.learn_w_obs:
-        progress(f"w_obs per frame {crf.w_obs / size:g} (learned by the CLL)")
+        progress(f"w_frame {crf.w_obs / size:g} (learned by the CLL)")
         return Segmenter(tuple(labels), background, crf, bias, settings, family, tuple(v.name for v in videos),
-                         {**fitted, "w_obs_per_frame": crf.w_obs / size})
+                         {**fitted, "w_frame": crf.w_obs / size})
     choice = {}
-    for weight in settings.w_obs_grid:
+    for weight in settings.w_frame_grid:
         model = crf.with_weights(w_obs=weight * size)
         choice[weight] = segmentation_objective(_decode_all(model, [x + bias for x in scores]), truth, background)
-    best = max(settings.w_obs_grid, key=lambda w: (choice[w], -abs(w - middle)))
-    progress(f"w_obs per frame {best:g} (training objective per grid value: "
+    best = max(settings.w_frame_grid, key=lambda w: (choice[w], -abs(w - middle)))
+    progress(f"w_frame {best:g} (training objective per grid value: "
              + ", ".join(f"{k:g} {v:.1f}" for k, v in choice.items()) + ")")
-    fitted.update({"w_obs_objective": {repr(k): v for k, v in choice.items()}, "w_obs_per_frame": best})
+    fitted.update({"w_frame_objective": {repr(k): v for k, v in choice.items()}, "w_frame": best})
     return Segmenter(tuple(labels), background, crf.with_weights(w_obs=best * size), bias, settings, family,
                      tuple(v.name for v in videos), fitted)
 
@@ -281,38 +308,32 @@ def _decode_all(crf: SemiMarkovCRF, scores: Sequence[NDArray[np.float64]]) -> li
 
 # ----------------------------------------------------------------------------------- on disk
 def save_segmenter(segmenter: Segmenter, path: str | Path, overwrite: bool = False) -> Path:
-    """Write ``segmenter`` to the folder ``path`` (module docstring), atomically."""
-    fields, arrays = crf_arrays(segmenter.crf)
-    document = {
-        "versions": {**segmenter.versions, "format_version": str(FORMAT_VERSION)},
-        "labels": list(segmenter.labels), "background": segmenter.background,
-        "settings": dataclasses.asdict(segmenter.settings), "duration_family": segmenter.duration_family,
-        "trained_on": list(segmenter.trained_on), "fitted": segmenter.fitted, "segmental": fields,
-        "classifier": segmenter.classifier, "data": segmenter.data,
-    }
-    return write_folder(path, "segmenter", document, {**arrays, "bias": segmenter.bias}, overwrite)
+    """:meth:`Segmenter.save`: write ``segmenter`` to the folder ``path``."""
+    return segmenter.save(path, overwrite)
 
 
 def load_segmenter(path: str | Path) -> Segmenter:
-    """Read a segmenter written by :func:`save_segmenter`; a :class:`PipelineError` names the
-    file of any problem."""
-    document = read_document(path, "segmenter")
-    where = Path(path) / "pipeline.json"
-    try:
-        labels = tuple(str(name) for name in document["labels"])
-        raw = document["settings"]
-        settings = SegmenterSettings(**{**raw, "w_obs_grid": tuple(raw["w_obs_grid"])})
-        arrays, arrays_path = read_arrays(path)
-        crf = crf_from_arrays(arrays, document["segmental"], len(labels), arrays_path)
-        if "bias" not in arrays or arrays["bias"].shape != (len(labels),):
-            raise PipelineError(f"{arrays_path}: no bias array of shape ({len(labels)},)")
-        background = document["background"]
-        if background is not None and not (isinstance(background, int) and 0 <= background < len(labels)):
-            raise PipelineError(f"{where}: background {background!r} is not a class index 0..{len(labels) - 1}")
-        return Segmenter(labels, background, crf, arrays["bias"].astype(np.float64), settings,
-                         str(document["duration_family"]), tuple(document["trained_on"]), dict(document["fitted"]),
-                         str(document["classifier"]), str(document["data"]), dict(document["versions"]))
-    except KeyError as error:
-        raise PipelineError(f"{where}: missing field {error.args[0]!r}") from None
-    except (TypeError, ValueError, AttributeError) as error:
-        raise PipelineError(f"{where}: unreadable segmenter ({type(error).__name__}: {error})") from None
+    """Read a segmenter written by :meth:`Segmenter.save` (or before issue 20, :data:`RENAMED`);
+    a :class:`PipelineError` names the file of any problem."""
+    return read_fitted(path, KIND, _from_document)
+
+
+def _from_document(folder: Path, document: dict[str, object]) -> Segmenter:
+    """The segmenter ``document`` (the folder's ``pipeline.json``) describes, with its arrays."""
+    labels = tuple(str(name) for name in document["labels"])
+    settings = SegmenterSettings.from_saved(document["settings"])
+    crf, arrays = read_segmental(folder, document, len(labels))
+    if crf is None or "bias" not in arrays or arrays["bias"].shape != (len(labels),):
+        raise PipelineError(f"{folder / 'arrays.npz'}: no segmental model with a bias array of shape ({len(labels)},)")
+    background = document["background"]
+    if background is not None and not (isinstance(background, int) and 0 <= background < len(labels)):
+        raise PipelineError(f"{folder / 'pipeline.json'}: background {background!r} is not a class index "
+                            f"0..{len(labels) - 1}")
+    return Segmenter(labels, background, crf, arrays["bias"].astype(np.float64), settings,
+                     str(document["duration_family"]), tuple(document["trained_on"]), _renamed(document["fitted"]),
+                     str(document["classifier"]), str(document["data"]), dict(document["versions"]))
+
+
+def _renamed(saved: dict[str, object]) -> dict[str, object]:
+    """``saved`` with the names of :data:`RENAMED` replaced by today's."""
+    return {RENAMED.get(name, name): value for name, value in saved.items()}

@@ -52,34 +52,37 @@ def max_plus_dense(alpha: Array, weights: Array) -> Array:
     return beta
 
 
+@numba.njit(cache=True, inline="always")
+def _over_incoming(values: Array, ptr: Index, src: Index, edge: Array, max_plus: bool) -> Array:
+    """(B, S) reduction over the edges into each state: ``max_{e into s} values[b, src[e]] +
+    edge[e]`` (``-inf`` where nothing enters) when ``max_plus``, else ``sum_{e into s}
+    values[b, src[e]] * edge[e]`` (0 where nothing enters). Inlined into each caller with a
+    constant ``max_plus``, so the compiler drops the other branch from the inner loop."""
+    size, num_states = values.shape
+    result = np.empty((size, num_states))
+    for b in range(size):
+        row = values[b]
+        for s in range(num_states):
+            total = -np.inf if max_plus else 0.0
+            for e in range(ptr[s], ptr[s + 1]):
+                if max_plus:
+                    total = max(total, row[src[e]] + edge[e])
+                else:
+                    total += row[src[e]] * edge[e]
+            result[b, s] = total
+    return result
+
+
 @numba.njit(cache=True)
 def max_plus_incoming(alpha: Array, ptr: Index, src: Index, weight: Array) -> Array:
     """(B, S) ``max_{e into s} alpha[b, src[e]] + weight[e]`` (``-inf`` where nothing enters)."""
-    size, num_states = alpha.shape
-    beta = np.empty((size, num_states))
-    for b in range(size):
-        row = alpha[b]
-        for s in range(num_states):
-            best = -np.inf
-            for e in range(ptr[s], ptr[s + 1]):
-                best = max(best, row[src[e]] + weight[e])
-            beta[b, s] = best
-    return beta
+    return _over_incoming(alpha, ptr, src, weight, True)
 
 
 @numba.njit(cache=True)
 def product_incoming(values: Array, ptr: Index, src: Index, factor: Array) -> Array:
     """(B, S) ``sum_{e into s} values[b, src[e]] * factor[e]``: a sparse (S, S) product."""
-    size, num_states = values.shape
-    product = np.empty((size, num_states))
-    for b in range(size):
-        row = values[b]
-        for s in range(num_states):
-            total = 0.0
-            for e in range(ptr[s], ptr[s + 1]):
-                total += row[src[e]] * factor[e]
-            product[b, s] = total
-    return product
+    return _over_incoming(values, ptr, src, factor, False)
 
 
 @numba.njit(cache=True)

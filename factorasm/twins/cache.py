@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from factorasm.twins.chair.twin import CHAIR_MODEL, simulate_ikea_chair
-from factorasm.twins.chair.config import TwinConfig, config_dict
+from factorasm.twins.chair.config import TwinConfig
+from factorasm.twins.common.knobs import config_dict
 
 TWINS = Path(__file__).parent
 PACKAGE = TWINS.parent
@@ -24,12 +25,24 @@ def python_files(*folders: Path) -> tuple[Path, ...]:
     return tuple(sorted({path for folder in folders for path in folder.rglob("*.py")}))
 
 
-CHAIR_SOURCES = python_files(TWINS / "chair", TWINS / "common")
-"""The modules the chair twin's output depends on: its folder and ``twins/common/``."""
-BLOCKS_SOURCES = python_files(TWINS / "blocks", TWINS / "common")
-"""The modules of the blocks twin's simulator and renderer: its folder and ``twins/common/``."""
-SHARED_SOURCES = python_files(PACKAGE / "assembly", PACKAGE / "geometry", PACKAGE / "data" / "format")
-"""What both twins' files also depend on: the assembly algebra, the geometry and the format's writer."""
+CHAIR_FOLDERS = ("chair", "common")
+"""The folders of ``twins/`` the chair twin's output depends on: its own and ``twins/common/``."""
+BLOCKS_FOLDERS = ("blocks", "common")
+"""The folders of ``twins/`` of the blocks twin's simulator and renderer: its own and ``twins/common/``."""
+SHARED_FOLDERS = ("assembly", "geometry", "data/format")
+"""What both twins' files also depend on (folders of the package): the assembly algebra, the
+geometry and the format's writer."""
+
+
+def twin_sources(folders: Sequence[str]) -> tuple[Path, ...]:
+    """The ``.py`` files below ``twins/FOLDER`` for each of ``folders`` (:func:`python_files`),
+    listed when called."""
+    return python_files(*(TWINS / folder for folder in folders))
+
+
+def shared_sources() -> tuple[Path, ...]:
+    """The ``.py`` files of :data:`SHARED_FOLDERS`, listed when called."""
+    return python_files(*(PACKAGE / folder for folder in SHARED_FOLDERS))
 
 
 def cached_twin(seed: int = 0, config: TwinConfig | None = None, cache: str | Path | None = None,
@@ -37,7 +50,7 @@ def cached_twin(seed: int = 0, config: TwinConfig | None = None, cache: str | Pa
     """The IKEA-chair twin for ``seed`` and ``config`` (default :class:`TwinConfig`), generated
     once into the cache folder and reused (:func:`cached`)."""
     config = config or TwinConfig()
-    return cached("ikea_chair_twin", seed, config_dict(config), CHAIR_MODEL, CHAIR_SOURCES,
+    return cached("ikea_chair_twin", seed, config_dict(config), CHAIR_MODEL, twin_sources(CHAIR_FOLDERS),
                   lambda staging: simulate_ikea_chair(staging, seed, config), cache, progress)
 
 
@@ -50,7 +63,7 @@ def cached_blocks_twin(seed: int = 0, config: Any = None, cache: str | Path | No
     from factorasm.twins.blocks.twin import BLOCKS_MODEL, simulate_duplo_blocks
 
     config = config or BlocksTwinConfig()
-    return cached("duplo_blocks_twin", seed, config_dict(config), BLOCKS_MODEL, BLOCKS_SOURCES,
+    return cached("duplo_blocks_twin", seed, config_dict(config), BLOCKS_MODEL, twin_sources(BLOCKS_FOLDERS),
                   lambda staging: simulate_duplo_blocks(staging, seed, config, workers=workers), cache, progress)
 
 
@@ -60,13 +73,13 @@ def cached(name: str, seed: int, knobs: dict[str, float], model: Path, sources: 
     """A twin generated once into the cache folder (``cache``, else ``$FACTORASM_CACHE``, else
     ``~/.cache/factorasm``) and reused. The folder name carries a digest of the knobs, the
     library version, the model file's bytes, the simulator's own ``sources`` and the modules both
-    twins depend on (:data:`SHARED_SOURCES`), so another
+    twins depend on (:func:`shared_sources`), so another
     configuration, release, clone or edit never reads a stale twin. Written to a temporary
     folder and renamed into place: an interrupted generation leaves nothing half-written."""
     from factorasm import __version__
 
     key = json.dumps({"knobs": knobs, "version": __version__, "model": hashlib.sha256(model.read_bytes()).hexdigest(),
-                      "simulator": sources_digest([*sources, *SHARED_SOURCES])}, sort_keys=True)
+                      "simulator": sources_digest([*sources, *shared_sources()])}, sort_keys=True)
     digest = hashlib.sha256(key.encode()).hexdigest()[:12]
     root = Path(cache or os.environ.get("FACTORASM_CACHE") or Path.home() / ".cache" / "factorasm")
     target = root / f"{name}-seed{seed}-{digest}"
@@ -85,7 +98,7 @@ def cached(name: str, seed: int, knobs: dict[str, float], model: Path, sources: 
 def simulator_digest() -> str:
     """A digest of the chair twin's source files: editing its simulator invalidates the cache
     (and the recorded calibration, whose ``config.json`` names the digest it was run with)."""
-    return sources_digest(CHAIR_SOURCES)
+    return sources_digest(twin_sources(CHAIR_FOLDERS))
 
 
 def sources_digest(sources: Sequence[Path]) -> str:

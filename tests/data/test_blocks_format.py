@@ -15,15 +15,8 @@ import pytest
 
 from factorasm.assembly.labels import parse_paper_label
 from factorasm.data.format.dataset import load_dataset, write_dataset, write_manifest, write_video
-from factorasm.data.format.streams import (
-    ImuSettings,
-    ImuTable,
-    Keyframe,
-    RGBDFrame,
-    RGBDSettings,
-    VideoStreams,
-    state_segments,
-)
+from factorasm.data.format.manifest import ImuSettings, RGBDSettings
+from factorasm.data.format.streams import ImuTable, Keyframe, RGBDFrame, VideoStreams, state_segments
 from factorasm.errors import DatasetFormatError
 from factorasm.geometry.lie import se3_exp
 from tests.conftest import ROOT
@@ -68,6 +61,22 @@ def blocks(tmp_path):
                          {name: ({}, labels()) for name in expected}, rgbd=SETTINGS,
                          imu=ImuSettings(50.0, IMU_PARTS), streams=streams)
     return root, cameras, expected
+
+
+def test_written_tables_end_their_lines_with_a_newline_only(blocks, tmp_path):
+    """Every stream table the format writes ends its lines with ``\\n`` (``csv.writer`` would write
+    ``\\r\\n``): marker tables, frames.csv, the IMU tables and keyframes.csv."""
+    from factorasm.data.format.streams import MarkerTable, write_markers
+
+    root, _, _ = blocks
+    poses = np.tile(np.eye(4), (2, 1, 1))
+    write_markers(tmp_path, {"top": MarkerTable.from_poses(np.array([0.5, 1.0]), np.array([1, 2]), poses)})
+    written = [*root.glob("*/frames.csv"), *root.glob("*/imu_*.csv"), *root.glob("*/keyframes.csv"),
+               tmp_path / "markers_top.csv"]
+    assert len(written) == 2 + 5 + 2 + 1
+    for path in written:
+        text = path.read_bytes()
+        assert b"\r" not in text and text.endswith(b"\n") and text.count(b"\n") == len(text.splitlines()) > 1, path
 
 
 def assert_same_recording(video, frames, imus, keyframes):
@@ -284,7 +293,7 @@ def test_the_writer_refuses_images_of_the_wrong_kind(tmp_path, frame, pattern):
     "timestamp,ax,ay\n0.1,0.30000000000000004,1e-310\n",  # the last digits and subnormals
 ])
 def test_the_fast_and_the_checked_table_readers_agree(tmp_path: Path, text: str) -> None:
-    from factorasm.data.format.streams import _read_table_checked, read_table
+    from factorasm.data.format.tables import _read_table_checked, read_table
 
     path = tmp_path / "t.csv"
     path.write_bytes(text.encode())

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
 
 from factorasm.assembly.labels import parse_paper_label
-from factorasm.data.format.dataset import MarkerTable, load_dataset, write_dataset
+from factorasm.data.format.dataset import MarkerTable, load_dataset, read_manifest, write_dataset
 from factorasm.twins.common.simulated_poses import simulate_pose_observations
 from factorasm.errors import DatasetFormatError, LabelFormatError, ModelFileError
-from factorasm.geometry.lie import inverse, se3_exp, se3_log
+from factorasm.geometry.lie import se3_exp, se3_log
+from factorasm.geometry.se3 import invert
 from tests.conftest import CHAIR_BUILD, ROOT
 
 MODEL = ROOT / "models" / "ikea_chair.toml"
@@ -44,7 +46,7 @@ def written(tmp_path, chair):
                             continue  # occluded
                         stamp.append(times[t])
                         marker.append(m)
-                        poses.append(inverse(world_camera) @ truth.poses[t, k] @ part_marker)
+                        poses.append(invert(world_camera) @ truth.poses[t, k] @ part_marker)
             tables[camera] = MarkerTable.from_poses(np.array(stamp), np.array(marker), np.array(poses))
         videos[video] = (tables, rows)
         expected[video] = truth
@@ -153,15 +155,9 @@ def test_manifest_errors_name_the_key_and_the_choices(written, chair):
     rewrite(cameras={"top": manifest["cameras"]["top"]})
     with pytest.raises(DatasetFormatError, match="markers_bottom.csv, field '\\(file\\)': no camera of that name"):
         load_dataset(root)
-    rewrite(model="missing.toml")  # a copied dataset whose model stayed behind: the manifest is named, and the way out
-    with pytest.raises(DatasetFormatError, match="dataset.json, field 'model': names 'missing.toml': there is no file "
-                                                 ".* and no shipped model of that name \\(shipped: duplo, duplo_blocks, ikea_chair\\); "
-                                                 "pass the model file"):
-        load_dataset(root)
-    assert load_dataset(root, model=MODEL).model.fingerprint == chair.fingerprint  # given: it replaces the manifest's
-    assert load_dataset(root, model="ikea_chair").model.fingerprint == chair.fingerprint  # a shipped model by name
     rewrite(model="ikea_chair")
-    assert load_dataset(root).model.fingerprint == chair.fingerprint
+    assert load_dataset(root).model.fingerprint == chair.fingerprint  # a shipped model by name
+    assert load_dataset(root, model=MODEL).model.fingerprint == chair.fingerprint  # given: it replaces the manifest's
     with pytest.raises(ModelFileError, match="no shipped model of that name"):
         load_dataset(root, model="stool")
     with pytest.raises(DatasetFormatError, match="field 'model': names .*ikea_chair.toml, which describes another "
@@ -170,6 +166,24 @@ def test_manifest_errors_name_the_key_and_the_choices(written, chair):
     (root / "dataset.json").write_text("{")
     with pytest.raises(DatasetFormatError, match="dataset.json, line 1, field '\\(syntax\\)'"):
         load_dataset(root)
+
+
+@pytest.mark.parametrize("named", ["missing.toml", "models/missing.toml", "missing"])
+def test_a_manifest_model_that_does_not_exist_is_refused_even_with_a_model_given(written, chair, named):
+    root, _, _ = written
+    manifest = json.loads((root / "dataset.json").read_text())
+    (root / "dataset.json").write_text(json.dumps({**manifest, "model": named}))
+    tried = re.escape(str((root / named).resolve()))
+    expected = (f"dataset.json, field 'model': names '{named}': there is no file {tried} and no shipped model of that "
+                f"name; the field takes a model file's path \\(relative to dataset.json, or absolute\\) or a shipped "
+                f"model's name \\(duplo, duplo_blocks, ikea_chair\\)")
+    for given in (None, MODEL, "ikea_chair", chair):  # a model given replaces the manifest's, which must still exist
+        with pytest.raises(DatasetFormatError, match=expected):
+            load_dataset(root, model=given)
+    with pytest.raises(DatasetFormatError, match=expected):
+        read_manifest(root)  # what `stats` reads
+    (root / "dataset.json").write_text(json.dumps(manifest))  # control: the file it named loads
+    assert load_dataset(root, model=chair).model is chair
 
 
 def test_image_streams_are_detected_at_load_time_and_imu_columns_read(tmp_path, chair):
@@ -208,7 +222,7 @@ def test_image_streams_are_detected_at_load_time_and_imu_columns_read(tmp_path, 
     for t, stamp in enumerate(times):
         estimate = observations.poses[t, chair.part_index["seat"]]
         assert np.linalg.norm(estimate[:3, 3] - truth[stamp][:3, 3]) < 0.01
-        assert np.degrees(np.linalg.norm(se3_log(inverse(truth[stamp]) @ estimate)[:3])) < 2.0
+        assert np.degrees(np.linalg.norm(se3_log(invert(truth[stamp]) @ estimate)[:3])) < 2.0
     (root / "dataset.json").write_text(json.dumps({**manifest, "marker_length_m": 0.07, "marker_dictionary": "DICT_4X4_50",
                                                    "intrinsics": {"side": intrinsics["top"]}}))
     with pytest.raises(DatasetFormatError, match="field 'intrinsics.side': unknown camera; cameras: top"):

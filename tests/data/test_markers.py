@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 from factorasm.data.sensing.markers import detect_bundle_poses, detect_marker_poses, render_markers
 from factorasm.errors import PoseInputError
 from factorasm.geometry.fusion import fuse_pose_estimates
-from factorasm.geometry.lie import inverse, se3_log
+from factorasm.geometry.lie import se3_log
+from factorasm.geometry.se3 import invert
 
 CAMERA = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])
 SIZE = (480, 640)
@@ -34,7 +35,7 @@ def random_pose(rng, tilt_deg, spread_m):
 
 
 def errors(truth, estimate):
-    return np.degrees(np.linalg.norm(se3_log(inverse(truth) @ estimate)[:3])), np.linalg.norm(estimate[:3, 3] - truth[:3, 3])
+    return np.degrees(np.linalg.norm(se3_log(invert(truth) @ estimate)[:3])), np.linalg.norm(estimate[:3, 3] - truth[:3, 3])
 
 
 def test_single_markers_are_found_and_posed_within_a_degree_and_a_centimetre_typically():
@@ -65,7 +66,7 @@ def test_a_marker_bundle_in_two_cameras_gives_the_part_pose_within_two_degrees_a
         part = random_pose(rng, 30, 0.1)
         estimates = []
         for world_camera in cameras:
-            frame = render_markers({m: inverse(world_camera) @ part @ t for m, t in bundle.items()}, CAMERA, SIZE, 0.07)
+            frame = render_markers({m: invert(world_camera) @ part @ t for m, t in bundle.items()}, CAMERA, SIZE, 0.07)
             seen = detect_bundle_poses(frame, CAMERA, None, 0.07, {"board": bundle})
             assert seen["board"].markers == (7, 8, 9)
             estimates.append(world_camera @ seen["board"].pose)

@@ -1,7 +1,8 @@
 """Segmentation metrics: hand-worked cases for every metric, edge cases, input errors, properties.
 
-Segments are written (label, start, end) with ``end`` exclusive; IoU = |intersection| /
-|union| in frames.
+Segments are factorasm.segmental's ``Segment(state, start, end)`` with ``end`` inclusive (the
+package's one convention); ``[a, b)`` in comments is the half-open interval of frames a..b-1;
+IoU = |intersection| / |union| in frames.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from factorasm.evaluation.metrics import (
     segments,
     video_report,
 )
+from factorasm.segmental import labels_to_segments
 
 approx = pytest.approx
 
@@ -36,24 +38,25 @@ approx = pytest.approx
 
 
 def test_segments_run_lengths() -> None:
-    assert segments([0, 0, 1, 1, 1, 2]) == [(0, 0, 2), (1, 2, 5), (2, 5, 6)]
+    assert segments([0, 0, 1, 1, 1, 2]) == [(0, 0, 1), (1, 2, 4), (2, 5, 5)]
     # a label may come back after another one: a new segment each time
-    assert segments(np.array([3, 3, 4, 3])) == [(3, 0, 2), (4, 2, 3), (3, 3, 4)]
-    assert segments([7]) == [(7, 0, 1)]
+    assert segments(np.array([3, 3, 4, 3])) == [(3, 0, 1), (4, 2, 2), (3, 3, 3)]
+    assert segments([7]) == [(7, 0, 0)]
     assert segments([]) == []
-    assert segments([-1, -1, 5]) == [(-1, 0, 2), (5, 2, 3)]
+    assert segments([-1, -1, 5]) == [(-1, 0, 1), (5, 2, 2)]
+    assert segments([0, 0, 1, 1, 1, 2]) == labels_to_segments([0, 0, 1, 1, 1, 2])  # segmental's own
 
 
 def test_segments_are_python_ints_and_accept_integral_floats() -> None:
     segs = segments(np.array([2.0, 2.0, 9.0]))
-    assert segs == [(2, 0, 2), (9, 2, 3)]
+    assert segs == [(2, 0, 1), (9, 2, 2)]
     assert all(type(x) is int for seg in segs for x in seg)
-    assert segments(np.array([1, 1, 0], dtype=np.uint8)) == [(1, 0, 2), (0, 2, 3)]
+    assert segments(np.array([1, 1, 0], dtype=np.uint8)) == [(1, 0, 1), (0, 2, 2)]
 
 
 def test_segment_transitions() -> None:
-    # segments (5,0,2) (7,2,5) (9,5,6): transitions 5->7 over [2,5) and 7->9 over [5,6)
-    assert segment_transitions([5, 5, 7, 7, 7, 9]) == [(5, 7, 2, 5), (7, 9, 5, 6)]
+    # segments (5,0,1) (7,2,4) (9,5,5): transitions 5->7 over frames 2..4 and 7->9 over frame 5
+    assert segment_transitions([5, 5, 7, 7, 7, 9]) == [(5, 7, 2, 4), (7, 9, 5, 5)]
     assert segment_transitions([4, 4, 4]) == []
     assert segment_transitions([]) == []
 
@@ -111,8 +114,8 @@ def test_action_labels_empty_and_errors() -> None:
 # --------------------------------------------------------------------------------------------
 # the worked example of the brief: true = [0,0,0,1,1,2], pred = [0,0,1,1,1,2]
 
-TRUE_A = [0, 0, 0, 1, 1, 2]  # segments (0,0,3) (1,3,5) (2,5,6)
-PRED_A = [0, 0, 1, 1, 1, 2]  # segments (0,0,2) (1,2,5) (2,5,6)
+TRUE_A = [0, 0, 0, 1, 1, 2]  # segments (0,0,2) (1,3,4) (2,5,5)
+PRED_A = [0, 0, 1, 1, 1, 2]  # segments (0,0,1) (1,2,4) (2,5,5)
 
 
 def test_accuracy_worked_example() -> None:
@@ -498,3 +501,23 @@ def test_edit_score_different_lengths_in_range(a: list[int], b: list[int], backg
     score = edit_score(a, b, background)
     assert 0.0 <= score <= 100.0
     assert score == approx(edit_score(b, a, background))
+
+
+# --------------------------------------------------------------------------------------------
+# where the metrics live
+
+
+def test_every_metric_is_importable_from_the_package_and_the_old_path() -> None:
+    import importlib
+    import warnings
+
+    import factorasm.evaluation as evaluation
+    from factorasm.evaluation import metrics
+
+    assert {"accuracy", "edit_score", "overlap_score", "f1_at_k", "pooled_f1_at_k", "video_report",
+            "format_mean_std", "action_labels"} <= set(metrics.__all__)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        old = importlib.import_module("factorasm.experiments.metrics")
+        for name in metrics.__all__:
+            assert getattr(evaluation, name) is getattr(metrics, name) is getattr(old, name)

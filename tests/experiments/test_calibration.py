@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from factorasm.cli import main
 from factorasm.twins import TwinConfig
 from factorasm.twins.cache import simulator_digest
 from factorasm.twins.chair.config import config_dict
@@ -24,6 +23,8 @@ from factorasm.experiments.calibration import (
     point_loss,
 )
 from factorasm.executors import make_executor
+from factorasm.experiments.crossval import CrossvalError
+from factorasm.experiments.run_folders import OutputFolderError
 
 ROOT = Path(__file__).resolve().parents[2]
 RECORDED = ROOT / "benchmarks" / "results" / "calibration_ikea_chair"
@@ -49,7 +50,12 @@ def test_calibration_refuses_the_seeds_the_tables_report(tmp_path):
     assert not set(CALIBRATION_SEEDS) & set(REPORTED_SEEDS)
     with make_executor("local", 1) as executor, pytest.raises(CalibrationError, match=r"seeds \[3\] are seeds the tables report"):
         calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path, executor, seeds=(3, 100))
-    assert main(["calibrate", "ikea-chair", "--out", str(tmp_path), "--grid", "dropuot=0.1,0.2"]) == 2
+    with make_executor("local", 1) as executor:
+        with pytest.raises(CalibrationError, match="unknown twin knob 'dropuot' in the grid"):
+            calibrate("ikea_chair", tmp_path, executor, {"dropuot": (0.1, 0.2)})
+        with pytest.raises(CrossvalError, match="declares no factor 'imu'; it declares: pose_graph"):
+            calibrate("ikea_chair", tmp_path, executor, factor="imu")
+    assert not any(tmp_path.iterdir())  # refused before anything was written
 
 
 def test_a_small_calibration_writes_every_run_and_resumes_without_rerunning(tmp_path):
@@ -62,12 +68,14 @@ def test_a_small_calibration_writes_every_run_and_resumes_without_rerunning(tmp_
         assert lines[0] == "mate_fraction,seed,accuracy,edit,overlap" and len(lines) == 3
         assert json.loads((tmp_path / "cal" / "chosen.json").read_text())["knobs"] == chosen["knobs"]
         runs = len([m for m in messages if m.startswith("grid point")])
-        again = calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path / "cal", executor, grid, seeds=(100,),
-                          base=TwinConfig(participants=1), cache=tmp_path / "cache", progress=messages.append)
+        with pytest.raises(OutputFolderError, match="pass --overwrite to replace it, --resume to finish"):
+            calibrate("ikea_chair", tmp_path / "cal", executor, grid, seeds=(100,), base=TwinConfig(participants=1))
+        again = calibrate("ikea_chair", tmp_path / "cal", executor, grid, seeds=(100,), base=TwinConfig(participants=1),
+                          cache=tmp_path / "cache", progress=messages.append, resume=True)
     assert runs == 2 and len([m for m in messages if m.startswith("grid point")]) == 2 and again == chosen
     with make_executor("local", 1) as executor, pytest.raises(CalibrationError, match="differs in: base"):
         calibrate(ROOT / "models" / "ikea_chair.toml", tmp_path / "cal", executor, grid, seeds=(100,),
-                  base=TwinConfig(participants=1, marker_noise_px=2.0), cache=tmp_path / "cache")
+                  base=TwinConfig(participants=1, marker_noise_px=2.0), cache=tmp_path / "cache", resume=True)
 
 
 def test_the_twins_defaults_are_the_recorded_calibrations_choice():
@@ -87,7 +95,8 @@ def test_the_twins_defaults_are_the_recorded_calibrations_choice():
     recorded = json.loads((RECORDED / "config.json").read_text())
     assert recorded["simulator"] == simulator_digest(), (
         "the twin's source changed since the recorded calibration: rerun `factorasm calibrate ikea-chair "
-        "--out benchmarks/results/calibration_ikea_chair` (move the old files to a roundN/ folder first)")
+        "--out NEW` (a fresh folder), move the old files of benchmarks/results/calibration_ikea_chair to a "
+        "roundN/ folder there and NEW's files in")
     assert recorded["base"] == config_dict(defaults)
     assert len(rows) == len(CALIBRATION_SEEDS) * len(grid_points(DEFAULT_GRID))
     assert {n: getattr(defaults, n) for n in DEFAULT_GRID} == chosen["knobs"]

@@ -15,7 +15,6 @@ import pytest
 
 from factorasm.assembly import AssemblyState, StateVocabulary, load_model
 from factorasm.assembly.labels import LabelRow, actions_from_labels, write_labels
-from factorasm.cli import main
 from factorasm.data.format.dataset import MarkerTable, load_dataset, write_dataset
 from factorasm.twins import TwinConfig, simulate_ikea_chair
 from factorasm.experiments import crossval as crossval_module
@@ -30,7 +29,14 @@ from factorasm.experiments.crossval import (
 )
 from factorasm.executors import Executor, make_executor
 from factorasm.evaluation.metrics import pooled_f1_at_k
+from factorasm.errors import FactorasmError
+from factorasm.evaluation.report import report
+from factorasm.experiments.crossval_runs import crossval
+from factorasm.experiments.fit import decode_held_out
 from factorasm.experiments.outputs import load_fold_results
+from factorasm.experiments.predictions import state_name
+from factorasm.experiments.run_folders import OutputFolderError
+from factorasm.pipelines.files import PipelineError
 from factorasm.pipelines.protocol import FoldResult, FoldSettings, run_fold
 from factorasm.factors.base import factors_from_model
 
@@ -64,6 +70,8 @@ def test_a_run_writes_the_papers_table_and_every_video(twin, tmp_path):
     per_video = rows(tmp_path / "run" / "per_video.csv")
     assert [r[0] for r in per_video[1:]] == ["p01_efficient", "p01_youtuber", "p02_efficient", "p02_youtuber"]
     records = load_fold_results(tmp_path / "run")
+    dataset = load_dataset(twin)
+    videos = {v.name: v for v in dataset.videos}
     accuracy = [r["metrics"]["assembly"]["accuracy"] for r in records]
     assert table["assembly"]["Accuracy"] == f"{np.mean(accuracy):.1f}+/-{np.std(accuracy):.1f}"
     f1 = [r["metrics"]["assembly"]["f1@25"] for r in records]
@@ -80,8 +88,11 @@ def test_a_run_writes_the_papers_table_and_every_video(twin, tmp_path):
         assert frames[0] == ["time", "state", "name", "action", "true_state", "true_name", "true_action"]
         assert [int(p[1]) for p in frames[1:]] == r["predicted"] and [int(p[4]) for p in frames[1:]] == r["truth"]
         assert [float(p[0]) for p in frames[1:]] == r["times"] and r["times"][0] >= 0.0
+        labelled = frame_states(dataset, videos[r["video"]], np.asarray(r["times"]))  # the labels' own variants
+        assert [p[5] for p in frames[1:]] == [state_name(s) for s in labelled]
     states = rows(tmp_path / "run" / "predictions" / "states.csv")
     assert states[0] == ["state", "name", "num_joints", "num_components", "joints"]
+    assert len({s[1] for s in states[1:]}) == len(states) - 1  # names are unique
     assert len(states) - 1 == len(json.loads((tmp_path / "run" / "candidates.json").read_text())["states"])
     assert rows(tmp_path / "run" / "predictions" / "actions.csv")[0] == ["action", "kind", "added", "removed"]
     config = json.loads((tmp_path / "run" / "config.json").read_text())
@@ -104,7 +115,8 @@ def test_a_failed_fold_keeps_the_others_and_resume_runs_only_it(twin, tmp_path, 
     assert sorted(p.name for p in (tmp_path / "run" / "folds").glob("*.json")) == ["fold_00.json", "fold_01.json", "fold_03.json"]
     monkeypatch.setattr(crossval_module, "run_fold", real)
     with make_executor("local", 1) as executor:
-        with pytest.raises(CrossvalError, match="already holds a run; pass --resume"):
+        with pytest.raises(CrossvalError, match="already holds a run; pass --resume to finish it, --overwrite to "
+                                                "replace it, or choose another --out"):
             run_crossval(plan(twin), tmp_path / "run", executor)
         with pytest.raises(CrossvalError, match="another configuration .*settings"):
             run_crossval(plan(twin, outlier_nats=5.0), tmp_path / "run", executor, resume=True)
@@ -144,28 +156,37 @@ def test_k_folds_and_bad_fold_counts():
         fold_groups(videos, "all")
 
 
-def test_the_command_runs_reports_and_refuses_bad_input(twin, tmp_path, capsys):
-    out = tmp_path / "cli"
-    assert main(["crossval", str(MODEL), "--data", str(twin), "--out", str(out), "--workers", "1", "--folds", "2"]) == 0
-    printed = capsys.readouterr().out
+def test_crossval_runs_reports_claims_its_folder_and_refuses_bad_input(twin, tmp_path):
+    out = tmp_path / "run"
+    messages = []
+    settings = FoldSettings(w_obs_grid=(5.0, 10.0))  # far too heavy: each fold picks the grid's lower edge
+    runs = crossval(MODEL, twin, out, folds="2", settings=settings, progress=messages.append)
+    printed = runs.text()
+    assert runs.out == out and runs.seeds is None and runs.cells == {"pose_graph": {0: out}}
     assert "pose_graph on" in printed and "| assembly |" in printed and (out / "plots" / "confusion.png").exists()
-    assert "pooled over videos" in printed and "MS-TCN" in printed
+    assert "pooled over videos" in printed and "MS-TCN" in printed and "2 folds" in report(out)
     assert (out / "plots" / "p01_efficient.png").read_bytes()[:4] == b"\x89PNG"
-    assert main(["report", str(out)]) == 0
-    assert "2 folds" in capsys.readouterr().out
-    assert main(["crossval", str(MODEL), "--data", str(twin), "--out", str(tmp_path / "x"), "--factor", "imu"]) == 2
-    assert "declares no factor 'imu'; it declares: pose_graph, pairwise_translation" in capsys.readouterr().err
+    edge = [m for m in messages if m.startswith("warning:")]  # counted per fold, not per video (4 videos, 2 folds)
+    assert edge == ["warning: w_obs chose the lower edge (5) of its grid in 2 of 2 folds; its grid runs from 5 to "
+                    "10: the best value may lie beyond it; widen the grid (w_obs_grid, --w-obs-grid)"]
+    with pytest.raises(OutputFolderError, match="pass --overwrite to replace it, --resume to finish the run there"):
+        crossval(MODEL, twin, out, folds="2", settings=settings)
+    again = crossval(MODEL, twin, out, folds="2", settings=settings, resume=True)  # every fold done: nothing runs
+    assert again.text() == printed
+    with pytest.raises(CrossvalError, match="declares no factor 'imu'; it declares: pose_graph, pairwise_translation"):
+        crossval(MODEL, twin, tmp_path / "x", factor="imu")
     bad_model = tmp_path / "bad.toml"
     bad_model.write_text(MODEL.read_text().replace("[factors.pairwise_translation]", "[factors.pairwise_translation]\nlamda = 3"))
-    assert main(["crossval", str(bad_model), "--data", str(twin), "--out", str(tmp_path / "y")]) == 2
-    assert "factors.pairwise_translation.lamda" in capsys.readouterr().err
+    with pytest.raises(FactorasmError, match=r"factors\.pairwise_translation\.lamda"):
+        crossval(bad_model, twin, tmp_path / "y")
     broken = tmp_path / "broken"
     broken.mkdir()
     (broken / "dataset.json").write_text("{\"format\": \"factorasm-dataset/1\"")
-    assert main(["crossval", str(MODEL), "--data", str(broken), "--out", str(tmp_path / "z")]) == 2
-    assert "dataset.json" in capsys.readouterr().err
-    assert main(["report", str(tmp_path)]) == 2
-    assert "holds no summary.csv" in capsys.readouterr().err
+    with pytest.raises(FactorasmError, match="dataset.json"):
+        crossval(MODEL, broken, tmp_path / "z")
+    with pytest.raises(FactorasmError, match="holds no summary.csv"):
+        report(tmp_path)
+    assert not any((tmp_path / name).exists() for name in ("x", "z"))  # refused before anything was written
 
 
 def test_the_crossval_benchmark_times_each_executor_side_by_side():
@@ -178,17 +199,22 @@ def test_the_crossval_benchmark_times_each_executor_side_by_side():
     assert set(result["local_1_workers_summary"]) == {"assembly", "action"}
 
 
-def test_decode_trains_on_the_other_videos_and_prints_the_segments(twin, tmp_path, capsys):
+def test_decode_trains_on_the_other_videos_and_lists_the_segments(twin, tmp_path):
     out = tmp_path / "p01"
-    assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p01_efficient", "--out", str(out),
-                 "--factor", "pairwise_translation", "--workers", "1"]) == 0
-    printed = capsys.readouterr().out
+    decoded = decode_held_out(MODEL, "p01_efficient", twin, factor="pairwise_translation", out=out)
+    printed = "\n".join(decoded.lines())
     assert "fitted on the 3 other labelled videos" in printed and "assembly: accuracy" in printed and "<- " in printed
+    assert decoded.pipeline.trained_on == ("p01_youtuber", "p02_efficient", "p02_youtuber")
     lines = (out / "p01_efficient" / "frames.csv").read_text().splitlines()
-    assert lines[0] == "time,state,name,action,true_state,true_name,true_action" and len(lines) > 50
+    assert lines[0] == "time,state,name,action,true_state,true_name,true_action" and len(lines) == len(decoded.times) + 1
     assert float(lines[1].split(",")[0]) == 0.0
-    assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p07_x"]) == 2
-    assert "no video 'p07_x'" in capsys.readouterr().err
+    frames = rows(out / "p01_efficient" / "frames.csv")[1:]
+    assert [int(f[1]) for f in frames] == decoded.predicted.tolist()
+    assert decoded.metrics["assembly"]["accuracy"] == pytest.approx(100 * np.mean([f[1] == f[4] for f in frames]))
+    with pytest.raises(OutputFolderError, match="pass --overwrite to replace it, or choose another --out$"):
+        decode_held_out(MODEL, "p01_efficient", twin, out=out)
+    with pytest.raises(PipelineError, match="no video 'p07_x'"):
+        decode_held_out(MODEL, "p07_x", twin)
 
 
 # ------------------------------------------------------------------------ leak-proof folds

@@ -1,5 +1,5 @@
 """``factorasm segment``: the score-file layout, the segmenter's fitting (bias recovery, no
-leakage from test videos), saving and applying, the baselines and the command line."""
+leakage from test videos), saving and applying, the baselines (the command: tests/cli)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import json
 import numpy as np
 import pytest
 
-from factorasm.cli import main
 from factorasm.data.readers.scores import ScoredDataset, ScoredVideo, read_scores, write_scores
 from factorasm.errors import DatasetFormatError, SegmentalInputError
 from factorasm.pipelines.files import PipelineError
@@ -56,7 +55,7 @@ def simulated_dataset(videos: int = 12, seed: int = 0, **kwargs) -> ScoredDatase
                                                         for k in range(videos)), __import__("pathlib").Path("sim"))
 
 
-FAST = SegmenterSettings(downsample=3, w_obs_grid=(0.3, 1.0), learn_videos=8, max_steps=15)
+FAST = SegmenterSettings(downsample=3, w_frame_grid=(0.3, 1.0), learn_videos=8, max_steps=15)
 
 
 # ------------------------------------------------------------------------------ the layout
@@ -245,39 +244,12 @@ def test_cross_validation_writes_every_method_and_resumes(tmp_path):
         cross_validate(unlabelled, tmp_path / "other", FAST)
 
 
-def test_the_command_line_cross_validates_saves_and_applies(tmp_path, capsys):
-    data = write_scores(simulated_dataset(6), tmp_path / "data")
-    common = ["--scores", "log", "--background", "background", "--downsample", "3", "--w-obs-grid", "0.3,1",
-              "--learn-videos", "6"]
-    assert main(["segment", str(data), *common, "--folds", "2", "--workers", "1", "--no-plots",
-                 "--out", str(tmp_path / "cv")]) == 0
-    assert (tmp_path / "cv" / "summary.csv").is_file()
-    assert main(["segment", str(data), *common, "--save", str(tmp_path / "seg")]) == 0
-    (data / "groundTruth" / "v04.txt").unlink()
-    assert main(["segment", str(data), "--scores", "log", "--pipeline", str(tmp_path / "seg"),
-                 "--out", str(tmp_path / "applied")]) == 0
-    assert len((tmp_path / "applied" / "predictions" / "semi-markov" / "v04.txt").read_text().split()) == 240
-    rows = list(csv.DictReader((tmp_path / "applied" / "summary.csv").open()))
-    assert rows[0]["videos"] == "5"
-    capsys.readouterr()
-    assert main(["segment", str(data), "--scores", "log", "--pipeline", str(tmp_path / "seg"),
-                 "--out", str(tmp_path / "applied"), "--overwrite"]) == 0  # an applied folder can be replaced
-    assert main(["segment", str(data), "--scores", "log", "--pipeline", str(tmp_path / "seg"),
-                 "--background", "reach"]) == 2
-    assert "--background is the segmenter's" in capsys.readouterr().err
-    assert main(["segment", str(data), "--out", str(tmp_path / "x")]) == 2
-    assert "--scores log" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["segment", str(data), "--scores", "log", "--folds", "abc"])
-    assert "expected 'loo' or an integer >= 2, got 'abc'" in capsys.readouterr().err
-
-
 def test_the_observation_weight_can_be_learned_by_the_cll_instead_of_the_grid():
     dataset = simulated_dataset(6)
     segmenter = fit_segmenter(dataset.videos, CLASSES, 0, dataclasses.replace(FAST, learn_w_obs=True))
-    assert "w_obs_objective" not in segmenter.fitted
-    assert segmenter.crf.w_obs not in [w * FAST.downsample for w in FAST.w_obs_grid]
-    assert segmenter.fitted["w_obs_per_frame"] == pytest.approx(segmenter.crf.w_obs / FAST.downsample)
+    assert "w_frame_objective" not in segmenter.fitted
+    assert segmenter.crf.w_obs not in [w * FAST.downsample for w in FAST.w_frame_grid]
+    assert segmenter.fitted["w_frame"] == pytest.approx(segmenter.crf.w_obs / FAST.downsample)
 
 
 def test_the_true_boundaries_diagnostic_labels_each_true_segment_by_its_summed_scores():

@@ -134,10 +134,15 @@ class NearParts(Factor):
 """
 
 
-def test_a_plugin_file_brings_its_factor_to_crossval_and_its_workers(tmp_path, capsys):
-    """``factorasm crossval COPY.toml --plugin myfactor.py --factor near_parts``, with two
-    spawned workers (they import the plugin to unpickle the factor)."""
-    from factorasm.cli import main
+def test_a_plugin_file_brings_its_factor_to_crossval_and_its_workers(tmp_path, monkeypatch):
+    """What ``factorasm crossval COPY.toml --plugin myfactor.py --factor near_parts --workers 2``
+    runs: the plugin loaded, then the cross-validation on two spawned workers (they import the
+    plugin to unpickle the factor). Without the plugin the model file's factor is refused."""
+    import sys
+
+    from factorasm.executors import make_executor
+    from factorasm.experiments.crossval_runs import crossval
+    from factorasm.factors.plugins import load_plugin
     from factorasm.twins import TwinConfig, simulate_ikea_chair
 
     plugin = tmp_path / "myfactor.py"
@@ -145,15 +150,18 @@ def test_a_plugin_file_brings_its_factor_to_crossval_and_its_workers(tmp_path, c
     model = tmp_path / "chair_near.toml"
     model.write_text((ROOT / "models" / "ikea_chair.toml").read_text() + "\n[factors.near_parts]\nper_metre = 4.0\n")
     data = simulate_ikea_chair(tmp_path / "twin", seed=2, config=TwinConfig(participants=1))
-    argv = ["crossval", str(model), "--data", str(data), "--factor", "near_parts", "--no-plots", "--out"]
+    monkeypatch.setattr(sys, "path", list(sys.path))  # load_plugin puts the plugin's folder on it
     try:
-        assert main([*argv, str(tmp_path / "without")]) == 2
-        error = capsys.readouterr().err
-        assert "unknown factor 'near_parts'" in error and "pass --plugin FILE.py" in error
-        assert main([*argv, str(tmp_path / "run"), "--plugin", str(plugin), "--workers", "2"]) == 0
-        assert "assembly" in capsys.readouterr().out
+        with pytest.raises(ModelFileError, match="unknown factor 'near_parts'.*pass --plugin FILE.py"):
+            crossval(model, data, tmp_path / "without", factor="near_parts", plots=False)
+        assert not (tmp_path / "without").exists()
+        assert load_plugin(str(plugin)).__file__ == str(plugin) and "near_parts" in FACTORS
+        with make_executor("local", 2) as executor:
+            runs = crossval(model, data, tmp_path / "run", factor="near_parts", plots=False, executor=executor)
+        assert runs.cells == {"near_parts": {0: tmp_path / "run"}} and "assembly" in runs.text()
         assert (tmp_path / "run" / "summary.csv").exists()
-        assert main([*argv, str(tmp_path / "other"), "--plugin", "no_such_plugin_module"]) == 2
-        assert "plugin 'no_such_plugin_module': no such file or module" in capsys.readouterr().err
+        with pytest.raises(FactorConfigError, match="plugin 'no_such_plugin_module': no such file or module"):
+            load_plugin("no_such_plugin_module")
     finally:
         FACTORS.pop("near_parts", None)
+        sys.modules.pop("myfactor", None)

@@ -12,7 +12,8 @@ from factorasm.twins.chair.twin import simulate_ikea_chair
 from factorasm.twins.chair.config import TwinConfig
 from factorasm.errors import PoseInputError
 from factorasm.geometry.ambiguity import planar_pose_alternative, pose_distance, resolve_flips
-from factorasm.geometry.lie import inverse, se3_exp
+from factorasm.geometry.lie import se3_exp
+from factorasm.geometry.se3 import invert
 
 
 def test_the_second_solution_mirrors_the_normal_about_the_line_of_sight_and_is_an_involution():
@@ -37,8 +38,8 @@ def _part_seen_by_markers(part_pose: np.ndarray, faces: list[np.ndarray]) -> tup
     estimates, alternatives = [], []
     for face in faces:
         camera_marker = part_pose @ face
-        estimates.append(camera_marker @ inverse(face))
-        alternatives.append(planar_pose_alternative(camera_marker) @ inverse(face))
+        estimates.append(camera_marker @ invert(face))
+        alternatives.append(planar_pose_alternative(camera_marker) @ invert(face))
     return np.array(estimates), np.array(alternatives)
 
 

@@ -7,7 +7,8 @@ import pytest
 
 from factorasm.errors import PoseInputError
 from factorasm.geometry.fusion import fuse_pose_estimates, part_poses_from_markers
-from factorasm.geometry.lie import inverse, se3_exp, se3_log
+from factorasm.geometry.lie import se3_exp, se3_log
+from factorasm.geometry.se3 import invert
 
 
 def test_agreeing_estimates_fuse_to_their_pose_and_missing_ones_are_ignored():
@@ -27,7 +28,7 @@ def test_weighted_means_and_the_covariance_of_the_mean():
     noise = rng.normal(size=(4000, 6)) * np.array([0.02] * 3 + [0.005] * 3)
     estimates = (truth @ se3_exp(noise))[None]
     fused = fuse_pose_estimates(estimates, np.ones((1, 4000), bool))
-    error = se3_log(inverse(truth) @ fused.poses[0])
+    error = se3_log(invert(truth) @ fused.poses[0])
     assert np.abs(error).max() < 4 * 0.02 / np.sqrt(4000)
     expected = np.diag([0.02**2] * 3 + [0.005**2] * 3) / 4000
     np.testing.assert_allclose(np.diag(fused.covariance[0]), np.diag(expected), rtol=0.1)
@@ -41,7 +42,7 @@ def test_marker_bundles_seen_by_two_cameras_recover_the_part_pose():
     part = se3_exp(rng.normal(size=6))
     cameras = se3_exp(rng.normal(size=(2, 6)))
     bundle = se3_exp(rng.normal(size=(3, 6)) * 0.2)  # T_part_marker
-    marker_in_camera = inverse(cameras)[:, None] @ part @ bundle[None]  # (C, M, 4, 4)
+    marker_in_camera = invert(cameras)[:, None] @ part @ bundle[None]  # (C, M, 4, 4)
     valid = np.array([[True, False, True], [False, True, False]])
     fused = part_poses_from_markers(marker_in_camera[None], valid[None], bundle, cameras)
     np.testing.assert_allclose(fused.poses[0], part, atol=1e-12)

@@ -9,11 +9,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
+from factorasm.geometry.se3 import invert
 from factorasm.geometry.lie import (
     adjoint,
     chordal_mean,
     closest_rotation,
-    inverse,
     left_jacobian_inverse_adjoint,
     se3_exp,
     se3_log,
@@ -38,7 +38,7 @@ def test_adjoint_moves_a_right_perturbation_to_the_left():
     rng = np.random.default_rng(0)
     pose, xi = se3_exp(rng.normal(size=6)), rng.normal(size=6) * 0.3
     np.testing.assert_allclose(pose @ se3_exp(xi), se3_exp(adjoint(pose) @ xi) @ pose, atol=1e-12)
-    np.testing.assert_allclose(inverse(pose) @ pose, np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(invert(pose) @ pose, np.eye(4), atol=1e-12)
 
 
 def test_left_jacobian_inverse_linearises_the_composition():

@@ -12,8 +12,8 @@ import pytest
 from factorasm.assembly import load_model
 from factorasm.errors import ModelFileError
 from factorasm.geometry.formats.meshes import load_mesh
+from tests.conftest import SHARED
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 STEFAN = SHARED / "data" / "ikea-stefan"
 MESHES = [f"{i:02d}.obj" for i in range(6)]
 

@@ -14,17 +14,25 @@ import numpy as np
 import pytest
 
 from factorasm.assembly.labels import read_labels
-from factorasm.cli import main
 from factorasm.data.format.dataset import Video, load_dataset
+from factorasm.errors import DatasetFormatError, LabelFormatError
+from factorasm.experiments.apply import apply_saved_pipeline
+from factorasm.experiments.dataset_reports import dataset_summary
+from factorasm.experiments.fit import decode_held_out, fit_and_save
+from factorasm.experiments.run_folders import OutputFolderError
 from factorasm.twins import TwinConfig, simulate_ikea_chair
 from factorasm.pipelines.corpus import frame_states
 from factorasm.experiments.crossval import CrossvalPlan, decode_video
+from factorasm.pipelines.grid import GridEdgeWarning
 from factorasm.pipelines.pipeline import FORMAT_VERSION, PipelineError, fit, load, save
 from factorasm.pipelines.protocol import FoldSettings
 
 ROOT = Path(__file__).resolve().parents[2]
 MODEL = ROOT / "models" / "ikea_chair.toml"
 HELD_OUT = "p02_efficient"
+APPLY_IN_A_FRESH_PROCESS = ("import sys\nfrom factorasm.experiments.apply import apply_saved_pipeline\n"
+                            "apply_saved_pipeline(*sys.argv[1:])")
+"""``apply_saved_pipeline(PIPELINE, DATA, OUT)`` in a process that has fitted nothing."""
 
 
 @pytest.fixture(scope="module")
@@ -49,16 +57,16 @@ def frames_table(path: Path) -> list[dict[str, str]]:
 
 @pytest.mark.parametrize("factor", ["pairwise_translation", "pose_graph"])
 def test_fit_save_load_in_a_fresh_process_and_apply_gives_the_crossval_folds_predictions(twin, tmp_path, factor):
-    """README, "Your own recordings": drop one video's labels, `fit` on the others, `apply` (a
-    fresh process loads the pipeline) to the unlabelled video: its predicted states are those
-    of its leave-one-out fold, and the labels.csv written for it replays to them."""
+    """README, "Your own recordings": drop one video's labels, fit on the others and save
+    (``fit_and_save``, what `fit` runs), apply (``apply_saved_pipeline``, what `apply` runs, in a
+    fresh process that loads the pipeline) to the unlabelled video: its predicted states are
+    those of its leave-one-out fold, and the labels.csv written for it replays to them."""
     reference, video_data, candidates = decode_video(CrossvalPlan(MODEL, twin, factor, plots=False), HELD_OUT)
     expected = [candidates[int(k)].joints for k in reference.predicted]
     data = without_labels(twin, tmp_path / "data", HELD_OUT)
-    assert main(["fit", str(MODEL), "--data", str(data), "--out", str(tmp_path / "pipeline"), "--factor", factor,
-                 "--workers", "1"]) == 0
-    done = subprocess.run([sys.executable, "-m", "factorasm", "apply", str(tmp_path / "pipeline"), "--data", str(data),
-                           "--out", str(tmp_path / "applied")], capture_output=True, text=True, cwd=tmp_path, check=False)
+    fit_and_save(MODEL, data, tmp_path / "pipeline", factor)
+    done = subprocess.run([sys.executable, "-c", APPLY_IN_A_FRESH_PROCESS, str(tmp_path / "pipeline"), str(data),
+                           str(tmp_path / "applied")], capture_output=True, text=True, cwd=tmp_path, check=False)
     assert done.returncode == 0, done.stderr
     pipeline = load(tmp_path / "pipeline")
     frames = frames_table(tmp_path / "applied" / HELD_OUT / "frames.csv")
@@ -115,38 +123,39 @@ def test_fit_refuses_a_model_of_another_assembly_and_a_dataset_without_labels(tw
         fit(load_dataset(data), MODEL.read_text(), "pairwise_translation")
 
 
-def test_decode_works_without_labels_and_writes_times_as_numbers(twin, tmp_path, capsys):
+def test_decode_works_without_labels_and_writes_times_as_numbers(twin, tmp_path):
     data = without_labels(twin, tmp_path / "data", HELD_OUT)
-    assert main(["decode", str(MODEL), "--data", str(data), "--video", HELD_OUT, "--factor", "pairwise_translation",
-                 "--workers", "1", "--out", str(tmp_path / "decoded")]) == 0
-    assert "no labels.csv: no metrics" in capsys.readouterr().out
+    decoded = decode_held_out(MODEL, HELD_OUT, data, factor="pairwise_translation", out=tmp_path / "decoded")
+    assert decoded.metrics is None and f"{HELD_OUT} has no labels.csv: no metrics" in decoded.lines()
     frames = frames_table(tmp_path / "decoded" / HELD_OUT / "frames.csv")
     assert all(float(f["time"]) >= 0 and "np." not in f["time"] for f in frames)
+    assert [float(f["time"]) for f in frames] == decoded.times.tolist()
     assert (tmp_path / "decoded" / "states.csv").exists()
-    assert main(["decode", str(MODEL), "--data", str(data), "--video", HELD_OUT, "--factor", "pairwise_translation",
-                 "--workers", "1", "--out", str(tmp_path / "decoded")]) == 2
-    assert "--overwrite" in capsys.readouterr().err
-    assert main(["decode", str(MODEL), "--data", str(twin), "--video", "p02_efficient", "--workers", "1",
-                 "--factor", "pairwise_translation"]) == 0
-    assert "assembly: accuracy" in capsys.readouterr().out
+    with pytest.raises(OutputFolderError, match="already exists and is not empty; pass --overwrite"):
+        decode_held_out(MODEL, HELD_OUT, data, factor="pairwise_translation", out=tmp_path / "decoded")
+    labelled = decode_held_out(MODEL, HELD_OUT, twin, factor="pairwise_translation")
+    assert set(labelled.metrics) == {"assembly", "action"} and labelled.out is None
+    assert any(line.startswith("assembly: accuracy") for line in labelled.lines())
 
 
-def test_a_fitted_weight_at_the_edge_of_its_grid_is_reported(twin):
+def test_a_fitted_weight_at_the_edge_of_its_grid_is_reported_as_one_fold(twin):
     dataset = load_dataset(twin)
-    with pytest.warns(UserWarning, match="at the edge of its grid .* widen the grid"):
+    with pytest.warns(GridEdgeWarning, match=r"^w_obs chose the (lower|upper) edge \((5|10)\) of its grid in 1 of 1 fold;"
+                                             r".* widen the grid \(w_obs_grid, --w-obs-grid\)$"):
         pipeline = fit(dataset, MODEL.read_text(), "pairwise_translation", FoldSettings(w_obs_grid=(5.0, 10.0)))
     assert pipeline.fold.crf.w_obs in (5.0, 10.0)
 
 
-def test_check_validates_a_dataset_and_summarises_it(twin, tmp_path, capsys):
+def test_check_validates_a_dataset_and_summarises_it(twin, tmp_path):
     data = without_labels(twin, tmp_path / "data", HELD_OUT)
-    assert main(["check", str(data)]) == 0
-    printed = capsys.readouterr().out
-    assert "valid" in printed and f"  {HELD_OUT}: " in printed and "unlabelled" in printed
+    summary = dataset_summary(data)
+    assert [v.actions is None for v in summary.videos] == [v.name == HELD_OUT for v in summary.videos]
+    printed = "\n".join(summary.lines())
+    assert printed.endswith("valid") and f"  {HELD_OUT}: " in printed and "unlabelled" in printed
     assert "4 videos, 3 labelled" in printed
     (data / "p01_efficient" / "labels.csv").write_text("start,end,action,object,target,contacts\n1,2,connect,left_side,x,a-b\n")
-    assert main(["check", str(data)]) == 2
-    assert "p01_efficient/labels.csv, line 2" in capsys.readouterr().err
+    with pytest.raises(LabelFormatError, match="p01_efficient/labels.csv, line 2"):
+        dataset_summary(data)
 
 
 def test_installed_packages_register_factors_through_the_entry_point_group(monkeypatch, tmp_path):
@@ -174,14 +183,15 @@ def test_installed_packages_register_factors_through_the_entry_point_group(monke
         FACTORS.pop("flat_installed", None)
 
 
-def test_decode_without_data_decodes_the_cached_twin_of_its_seed(twin, monkeypatch, capsys):
-    from factorasm.data import synthetic
+def test_decode_without_data_decodes_the_cached_twin_of_its_seed(twin, monkeypatch):
+    from factorasm import twins
 
     asked = []
-    monkeypatch.setattr(synthetic, "cached_twin", lambda seed, cache=None, progress=None: asked.append(seed) or twin)
-    assert main(["decode", str(MODEL), "--video", HELD_OUT, "--seed", "5", "--factor", "pairwise_translation",
-                 "--workers", "1"]) == 0
-    assert asked == [5] and "assembly: accuracy" in capsys.readouterr().out
+    monkeypatch.setattr(twins, "cached_twin", lambda seed, cache=None, progress=None: asked.append(seed) or twin)
+    decoded = decode_held_out(MODEL, HELD_OUT, seed=5, factor="pairwise_translation")
+    assert asked == [5] and decoded.metrics is not None
+    others = [v.name for v in load_dataset(twin).videos if v.name != HELD_OUT]
+    assert sorted(decoded.pipeline.trained_on) == sorted(others)
 
 
 def test_predicted_labels_replay_up_to_symmetry_with_single_steps_and_compound_changes(chair):
@@ -220,7 +230,7 @@ def frame_states_of(model, rows, times):
     return [states[int(np.searchsorted(ends, t, side="right"))] for t in times]
 
 
-def test_a_framewise_pipeline_round_trips_and_overwrite_spares_folders_that_are_not_outputs(twin, tmp_path, capsys):
+def test_a_framewise_pipeline_round_trips_and_overwrite_spares_folders_that_are_not_outputs(twin, tmp_path):
     dataset = load_dataset(twin)
     framewise = fit(dataset, MODEL.read_text(), "pairwise_translation", FoldSettings(sequence_model=False))
     again = load(save(framewise, tmp_path / "framewise"))
@@ -232,8 +242,9 @@ def test_a_framewise_pipeline_round_trips_and_overwrite_spares_folders_that_are_
     (precious / "notes.txt").write_text("keep me")
     with pytest.raises(PipelineError, match="not a pipeline folder"):
         save(framewise, precious, overwrite=True)
-    assert main(["apply", str(tmp_path / "framewise"), "--data", str(twin), "--out", str(precious), "--overwrite"]) == 2
-    assert "holds no factorasm results" in capsys.readouterr().err and (precious / "notes.txt").exists()
+    with pytest.raises(OutputFolderError, match="holds no factorasm results"):
+        apply_saved_pipeline(tmp_path / "framewise", twin, precious, overwrite=True)
+    assert [p.name for p in precious.iterdir()] == ["notes.txt"] and (precious / "notes.txt").read_text() == "keep me"
 
 
 def predict_states(pipeline, dataset, video):
@@ -264,12 +275,13 @@ def test_apply_can_let_a_recording_stop_mid_assembly(twin):
     assert ends - counted_ends, "the open end should let the half recording stop where it is"
 
 
-def test_apply_refuses_a_dataset_of_another_assembly(twin, tmp_path, capsys):
+def test_apply_refuses_a_dataset_of_another_assembly(twin, tmp_path):
     dataset = load_dataset(twin)
     save(fit(dataset, MODEL.read_text(), "pairwise_translation"), tmp_path / "pipeline")
     data = tmp_path / "data"
     shutil.copytree(twin, data)
     manifest = json.loads((data / "dataset.json").read_text())
     (data / "dataset.json").write_text(json.dumps({**manifest, "model": "duplo"}))
-    assert main(["apply", str(tmp_path / "pipeline"), "--data", str(data), "--out", str(tmp_path / "out")]) == 2
-    assert "field 'model': names" in (error := capsys.readouterr().err) and "another assembly" in error
+    with pytest.raises(DatasetFormatError, match="field 'model': names .*another assembly"):
+        apply_saved_pipeline(tmp_path / "pipeline", data, tmp_path / "out")
+    assert not (tmp_path / "out").exists()

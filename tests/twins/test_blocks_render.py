@@ -15,23 +15,25 @@ import numpy as np
 import pytest
 
 from factorasm.assembly import load_model
-from factorasm.twins.blocks.rgbd import (
+from factorasm.twins.blocks.hands import Hand
+from factorasm.twins.blocks.meshes import (
     BRICK_HEIGHT,
     BRICK_STUDS,
-    COUNT_SCALE,
-    HAND_ID,
     STUD_HEIGHT,
     STUD_HOLE_RADIUS,
     STUD_PITCH,
     STUD_RADIUS,
     STUD_SECTIONS,
+    stud_positions,
+)
+from factorasm.twins.blocks.rgbd import (
+    COUNT_SCALE,
+    HAND_ID,
     Brick,
-    Hand,
     RGBDCamera,
     Scene,
     SceneRenderer,
     pixel_rays,
-    stud_positions,
     visible_without_hands,
 )
 from factorasm.twins.blocks.structured_light import SensorEffects, sense

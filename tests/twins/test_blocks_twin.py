@@ -119,7 +119,7 @@ def test_nothing_teleports_floats_or_comes_loose(performances) -> None:
     """No block moves faster than the hands or dips below the table; blocks joined in the true
     state keep their joint's relative pose; a held block stays near its hand; a component that
     nobody holds rests on the table or on the basket's floor."""
-    from factorasm.twins.blocks.rgbd import BASKET_FLOOR_M
+    from factorasm.twins.blocks.meshes import BASKET_FLOOR_M
 
     blocks = len(MODEL.part_names)
     for performance in performances:
@@ -202,11 +202,12 @@ def test_config_knobs_are_validated() -> None:
 # ------------------------------------------------------------------ the twin on disk (renders)
 @pytest.fixture(scope="module")
 def small_twin(tmp_path_factory):
-    from factorasm.cli import main
+    from factorasm.experiments.simulate import simulate_twin
 
     root = tmp_path_factory.mktemp("blocks") / "twin"
-    assert main(["simulate", "duplo-blocks", "--out", str(root), "--small", "--knob", "videos=2", "--knob",
-                 "keyframed_videos=1", "--seed", "7"]) == 0
+    twin = simulate_twin("duplo-blocks", root, seed=7, knobs={"videos": "2", "keyframed_videos": "1"}, small=True,
+                         bar=False)
+    assert (twin.root, twin.videos) == (root, 2)
     return root
 
 
@@ -266,23 +267,45 @@ def test_keyframes_are_least_occluded_and_inside_their_segments(small_twin) -> N
         assert share >= max(others, default=0.0)
 
 
-def test_stats_check_and_plot_commands(small_twin, tmp_path, capsys) -> None:
-    from factorasm.cli import main
+def test_stats_audit_check_and_plot_of_the_blocks_twin(small_twin, tmp_path) -> None:
+    """What ``stats``, ``audit``, ``check`` and ``plot`` report on it (the figures as their
+    ``--json`` prints them: JSON-serialisable)."""
+    from factorasm.experiments.dataset_reports import audit_folder, dataset_summary, plot_dataset_video
+    from factorasm.twins.blocks.statistics import blocks_statistics
 
-    assert main(["stats", str(small_twin), "--json"]) == 0
-    figures = json.loads(capsys.readouterr().out)
+    figures = json.loads(json.dumps(blocks_statistics(small_twin)))
     assert figures["videos"] == 2 and figures["keyframed_videos"] == 1 and figures["unique_assemblies"] > 5
     assert 0.0 <= figures["occluded_share"] <= 1.0 and figures["mean_hidden"] > 0.0
-    assert main(["audit", str(small_twin), "--json"]) == 0
-    audit = json.loads(capsys.readouterr().out)
+    audit = json.loads(json.dumps(audit_folder(small_twin)))
     assert audit["imu_actions"] > 10 and audit["imu_click_within_tol_of_a_boundary"] < 0.1
     assert audit["imu_end_minus_click_s_quartiles"][0] > 0.1  # the largest jolt is not at the labelled end
-    assert main(["check", str(small_twin)]) == 0
-    printed = capsys.readouterr().out
-    assert "RGB-D frames, IMUs on 8 parts" in printed and "keyframes" in printed and printed.rstrip().endswith("valid")
+    summary = dataset_summary(small_twin)
+    printed = "\n".join(summary.lines())
+    assert "RGB-D frames, IMUs on 8 parts" in printed and "keyframes" in printed and printed.endswith("valid")
+    assert [bool(v.streams) for v in summary.videos] == [True, True]
     name = min(p.name for p in small_twin.iterdir() if p.name.startswith("v"))
-    assert main(["plot", str(small_twin), "--video", name, "--out", str(tmp_path / "v.png")]) == 0
+    assert plot_dataset_video(small_twin, name, tmp_path / "v.png") == tmp_path / "v.png"
     assert (tmp_path / "v.png").stat().st_size > 20_000
+
+
+def test_stats_refuses_a_dataset_of_another_model(tmp_path) -> None:
+    """The figures stand beside the blocks study's: a chair dataset is refused, naming the dataset
+    and its model; a blocks dataset (the control) is described."""
+    from factorasm.assembly.modelfile import BUILTIN_MODELS
+    from factorasm.data.format.dataset import write_manifest
+    from factorasm.errors import FactorasmError
+    from factorasm.twins.blocks.bricks import BLOCKS_MODEL
+    from factorasm.twins.blocks.statistics import NotBlocksDatasetError, blocks_statistics
+
+    chair = write_manifest(tmp_path / "chair", "chair_twin", BUILTIN_MODELS / "ikea_chair.toml", 2.0, {"top": np.eye(4)},
+                           {}, [])
+    with pytest.raises(NotBlocksDatasetError, match=r"chair: dataset 'chair_twin' is of the model 'ikea_chair' "
+                                                    r"\(.*ikea_chair.toml\); `factorasm stats` describes blocks "
+                                                    r"datasets \(model 'duplo_blocks'\)") as refused:
+        blocks_statistics(chair)
+    assert isinstance(refused.value, FactorasmError)
+    blocks = write_manifest(tmp_path / "blocks", "blocks", BLOCKS_MODEL, 30.0, {"overhead": np.eye(4)}, {}, [])
+    assert blocks_statistics(blocks)["videos"] == 0
 
 
 def test_the_blocks_twin_is_cached_per_configuration(tmp_path) -> None:
@@ -302,7 +325,8 @@ def test_the_imu_audit_sees_clicks_placed_on_label_ends(tmp_path) -> None:
     reported as giving the boundaries away."""
     from factorasm.assembly.labels import parse_paper_label, rows_for_action
     from factorasm.data.format.dataset import load_dataset, write_manifest, write_video
-    from factorasm.data.format.streams import ImuSettings, ImuTable, VideoStreams
+    from factorasm.data.format.manifest import ImuSettings
+    from factorasm.data.format.streams import ImuTable, VideoStreams
     from factorasm.twins.common.imu_audit import audit_imu_boundaries
 
     row = parse_paper_label("connect(red_2x2, blue_2x4, stud_1-anti_stud_1)")

@@ -15,11 +15,10 @@ import pytest
 from factorasm.assembly import load_model
 from factorasm.geometry import rot_z
 from factorasm.geometry.formats.ldraw import LDrawGeometry, load_ldraw
+from tests.conftest import ROOT, SHARED
 
 pytestmark = pytest.mark.shared
 
-ROOT = Path(__file__).resolve().parents[2]
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 LIBRARY = SHARED / "data" / "ldraw-duplo"
 
 MM = 1e-3

@@ -13,8 +13,10 @@ import pytest
 
 from factorasm.assembly import load_model
 from factorasm.assembly.labels import actions_from_labels, parse_paper_label, state_sequence
-from factorasm.cli import main
 from factorasm.data.format.dataset import load_dataset, write_dataset
+from factorasm.errors import FactorasmError
+from factorasm.experiments.dataset_reports import audit_folder, plot_dataset_video
+from factorasm.experiments.simulate import simulate_twin
 from factorasm.twins import (
     CHAIR_MODEL,
     FINISHED_CHAIR,
@@ -27,9 +29,12 @@ from factorasm.twins.common.audit import audit_dataset
 from factorasm.twins.chair.twin import SHOW_LIFT_M, _handled_mask, _Stage
 from factorasm.twins.common.motion import Choreography
 from factorasm.factors import PoseGraphFactor
-from factorasm.geometry.lie import inverse, se3_exp
+from factorasm.geometry.lie import se3_exp
+from factorasm.geometry.se3 import invert
 
 SMALL = TwinConfig(participants=1)
+ONE = {"participants": "1"}
+"""``simulate_twin``'s knobs (as ``--knob participants=1`` gives them) for the config ``SMALL``."""
 
 
 def test_simulate_load_round_trip_is_identical(tmp_path):
@@ -47,8 +52,7 @@ def test_simulate_load_round_trip_is_identical(tmp_path):
 
 def test_the_same_seed_writes_the_same_files_and_another_seed_does_not(tmp_path):
     for name, seed in (("a", 5), ("b", 5), ("c", 6)):
-        assert main(["simulate", "ikea-chair", "--out", str(tmp_path / name), "--seed", str(seed),
-                     "--knob", "participants=1"]) == 0
+        assert simulate_twin("ikea-chair", tmp_path / name, seed, ONE).root == tmp_path / name
     same = subprocess.run(["diff", "-r", "-q", str(tmp_path / "a"), str(tmp_path / "b")], capture_output=True, check=False)
     other = subprocess.run(["diff", "-r", "-q", str(tmp_path / "a"), str(tmp_path / "c")], capture_output=True, check=False)
     assert same.returncode == 0 and other.returncode == 1
@@ -165,8 +169,8 @@ def test_a_youtuber_lifts_a_whole_component_rigidly_in_hand_and_puts_it_back():
     group = stage.index(component)
     times = np.linspace(0.0, end + 1.0, 2000)
     poses = stage.choreography.poses(times)
-    relative = inverse(poses[:, group[0]]) @ poses[:, group[1]]
-    np.testing.assert_allclose(relative, np.broadcast_to(inverse(rest[group[0]]) @ rest[group[1]], relative.shape), atol=1e-12)
+    relative = invert(poses[:, group[0]]) @ poses[:, group[1]]
+    np.testing.assert_allclose(relative, np.broadcast_to(invert(rest[group[0]]) @ rest[group[1]], relative.shape), atol=1e-12)
     rise = np.linalg.norm(poses[:, list(group)][..., :3, 3] - rest[list(group)][:, :3, 3], axis=-1).max(axis=1)
     assert rise.max() == pytest.approx(np.linalg.norm(SHOW_LIFT_M), rel=1e-6)
     np.testing.assert_allclose(poses[-1], rest, atol=1e-12)
@@ -179,19 +183,16 @@ def test_a_youtuber_lifts_a_whole_component_rigidly_in_hand_and_puts_it_back():
     assert 2.0 <= np.ptp(times[lifted]) <= 5.0 + 2 * 1.2  # the 2-5 s hold, plus the ends of the carries
 
 
-def test_the_twin_gives_no_boundary_away_and_no_fused_part_jumps(tmp_path, capsys):
+def test_the_twin_gives_no_boundary_away_and_no_fused_part_jumps(tmp_path):
     """The audit of a written twin: few connect actions whose parts come within 3 cm / 10 deg
     of the joint only at the labelled end (the old twin: 59%), and no fused jump over 0.5 m."""
-    assert main(["simulate", "ikea-chair", "--out", str(tmp_path / "twin"), "--seed", "7",
-                 "--knob", "participants=3"]) == 0
+    simulate_twin("ikea-chair", tmp_path / "twin", seed=7, knobs={"participants": "3"})
     report = audit_dataset(load_dataset(tmp_path / "twin"))
     assert report.connect_actions == 48
     assert report.onset_at_end / report.connect_actions <= 0.25
     assert report.settled_at_end / report.connect_actions <= 0.25
     assert report.max_jump_m < 0.5
-    capsys.readouterr()
-    assert main(["audit", str(tmp_path / "twin"), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out) == report.as_dict()
+    assert json.loads(json.dumps(audit_folder(tmp_path / "twin"))) == report.as_dict()  # what `audit --json` prints
 
 
 def test_larger_markers_are_seen_more():
@@ -205,23 +206,22 @@ def test_larger_markers_are_seen_more():
     assert counts[0.12] > 1.3 * counts[0.05]
 
 
-def test_bad_knobs_are_refused_by_name(capsys):
-    assert main(["simulate", "ikea-chair", "--out", "/tmp/never", "--knob", "dropuot=0.3"]) == 2
-    assert "unknown twin knob 'dropuot'; knobs: participants" in capsys.readouterr().err
-    assert main(["simulate", "ikea-chair", "--out", "/tmp/never", "--knob", "dropout=1.5"]) == 2
-    assert "dropout must be in [0, 1)" in capsys.readouterr().err
-    assert main(["simulate", "ikea-chair", "--out", "/tmp/never", "--knob", "dropout"]) == 2
-    assert "--knob takes NAME=VALUE" in capsys.readouterr().err
+def test_bad_knobs_are_refused_by_name_before_anything_is_written(tmp_path):
+    """(A knob without ``=``: tests/cli/test_commands.py.)"""
+    with pytest.raises(FactorasmError, match="unknown twin knob 'dropuot'; knobs: participants"):
+        simulate_twin("ikea-chair", tmp_path / "never", knobs={"dropuot": "0.3"})
+    with pytest.raises(FactorasmError, match=r"dropout must be in \[0, 1\)"):
+        simulate_twin("ikea-chair", tmp_path / "never", knobs={"dropout": "1.5"})
+    assert not (tmp_path / "never").exists()
 
 
-def test_plot_writes_a_png_of_one_video(tmp_path, capsys):
-    assert main(["simulate", "ikea-chair", "--out", str(tmp_path / "twin"), "--knob", "participants=1"]) == 0
+def test_plot_writes_a_png_of_one_video(tmp_path):
+    twin = simulate_twin("ikea-chair", tmp_path / "twin", knobs=ONE).root
     out = tmp_path / "figure.png"
-    assert main(["plot", str(tmp_path / "twin"), "--video", "p01_efficient", "--out", str(out)]) == 0
+    assert plot_dataset_video(twin, "p01_efficient", out) == out
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
-    assert main(["plot", str(tmp_path / "twin"), "--video", "p09_nope", "--out", str(out)]) == 2
-    error = capsys.readouterr().err
-    assert "no video 'p09_nope'" in error and "videos: p01_efficient, p01_youtuber" in error
+    with pytest.raises(FactorasmError, match="no video 'p09_nope' in .*; videos: p01_efficient, p01_youtuber$"):
+        plot_dataset_video(twin, "p09_nope", out)
 
 
 def test_the_cached_twin_is_generated_once_per_configuration(tmp_path):

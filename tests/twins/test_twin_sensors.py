@@ -16,7 +16,8 @@ from factorasm.twins.chair.sensors import (
     persistent_bernoulli,
 )
 from factorasm.geometry.ambiguity import planar_pose_alternative
-from factorasm.geometry.lie import inverse, se3_exp
+from factorasm.geometry.lie import se3_exp
+from factorasm.geometry.se3 import invert
 
 
 def _noise(**settings) -> MarkerNoise:
@@ -39,8 +40,8 @@ def test_a_group_moves_rigidly_its_pivot_on_a_straight_line_at_bounded_speed():
     chore.move((0, 1), 1.0, 1.0 + seconds, transform)
     times = np.linspace(0.0, 2.0 + seconds, 400)
     poses = chore.poses(times)
-    relative = inverse(poses[:, 0]) @ poses[:, 1]
-    np.testing.assert_allclose(relative, np.broadcast_to(inverse(initial[0]) @ initial[1], relative.shape), atol=1e-12)
+    relative = invert(poses[:, 0]) @ poses[:, 1]
+    np.testing.assert_allclose(relative, np.broadcast_to(invert(initial[0]) @ initial[1], relative.shape), atol=1e-12)
     np.testing.assert_allclose(poses[:, 2], np.broadcast_to(initial[2], poses[:, 2].shape))  # not in the group
     pivot = (poses[:, 0, :3, 3] + poses[:, 1, :3, 3]) / 2
     direction = pivot[-1] - pivot[0]

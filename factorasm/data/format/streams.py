@@ -1,21 +1,19 @@
 """The dataset format's per-video sensor streams: marker tables, and for the paper's
 block-building recordings (an overhead RGB-D camera, an IMU in every block) RGB-D frames,
-per-part IMU tables and keyframes. Their settings (the manifest's ``rgbd`` and ``imu``), their
-validating readers and their writers, and the numeric-table helpers the whole format shares.
-The files and every rule are described in :mod:`factorasm.data.format.dataset`, the format's reference.
+per-part IMU tables and keyframes: their validating readers and their writers. Their settings
+(the manifest's ``rgbd`` and ``imu``) are read in :mod:`factorasm.data.format.manifest`, the
+numeric tables they are made of in :mod:`factorasm.data.format.tables`. The files and every rule
+are described in :mod:`factorasm.data.format.dataset`, the format's reference.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import math
-import re
 import struct
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
@@ -24,14 +22,16 @@ from scipy.spatial.transform import Rotation
 
 from factorasm.assembly import AssemblyModel
 from factorasm.assembly.labels import LabelRow
-from factorasm.csvtables import read_records
+from factorasm.data.format.manifest import ImuSettings, RGBDSettings
+from factorasm.data.format.tables import (
+    QUATERNION_TOLERANCE,
+    poses_from_values,
+    read_table,
+    whole_numbers,
+    write_rows,
+)
 from factorasm.errors import DatasetFormatError
 
-if TYPE_CHECKING:
-    from factorasm.data.format.dataset import _Manifest
-
-RGBD_KEYS = ("camera", "width", "height", "matrix", "distortion", "depth_unit_m", "rate_hz")
-IMU_KEYS = ("rate_hz", "parts")
 FRAME_COLUMNS = ("frame", "timestamp")
 IMU_COLUMNS = ("timestamp", "ax", "ay", "az", "gx", "gy", "gz")
 KEYFRAME_COLUMNS = ("segment", "timestamp")
@@ -61,165 +61,8 @@ RGB_PNG = _PngKind("rgb", 8, 2, 3, np.uint8)
 DEPTH_PNG = _PngKind("depth", 16, 0, 1, np.uint16)
 
 
-# --------------------------------------------------------------------------------- settings
-@dataclass(frozen=True, eq=False)
-class RGBDSettings:
-    """The manifest's ``rgbd``: the RGB-D camera (a key of ``cameras``; ``T_world_camera`` is its
-    pose there), the image size, ``K`` (3, 3) and ``distortion`` (5,) ``k1, k2, p1, p2, k3``, one
-    depth count in metres (a count of 0 is no reading) and the sensor's rate (the stored frames
-    may be a subset)."""
-
-    camera: str
-    width: int
-    height: int
-    K: NDArray[np.float64]
-    distortion: NDArray[np.float64]
-    depth_unit_m: float
-    rate_hz: float
-    T_world_camera: NDArray[np.float64]
-
-    def manifest_entry(self) -> dict[str, Any]:
-        """The manifest's ``rgbd`` object (``T_world_camera`` is written in ``cameras``)."""
-        fx, fy, cx, cy = (float(self.K[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2)))
-        return {"camera": self.camera, "width": self.width, "height": self.height, "matrix": [fx, fy, cx, cy],
-                "distortion": [float(d) for d in self.distortion], "depth_unit_m": float(self.depth_unit_m),
-                "rate_hz": float(self.rate_hz)}
-
-
-@dataclass(frozen=True)
-class ImuSettings:
-    """The manifest's ``imu``: the sensors' rate and the parts that carry an IMU."""
-
-    rate_hz: float
-    parts: tuple[str, ...]
-
-    def manifest_entry(self) -> dict[str, Any]:
-        """The manifest's ``imu`` object."""
-        return {"rate_hz": float(self.rate_hz), "parts": list(self.parts)}
-
-
-def rgbd_settings(reader: _Manifest, manifest: Mapping[str, Any],
-                  cameras: Mapping[str, NDArray[np.float64]]) -> RGBDSettings | None:
-    """The manifest's ``rgbd`` (``None`` where it has none); ``distortion`` defaults to zeros."""
-    if "rgbd" not in manifest:
-        return None
-    table = reader.keys(manifest["rgbd"], RGBD_KEYS, [k for k in RGBD_KEYS if k != "distortion"], "rgbd.")
-    camera = reader.string(table["camera"], "rgbd.camera")
-    if camera not in cameras:
-        raise reader.fail("rgbd.camera", f"unknown camera {camera!r}; cameras: {', '.join(cameras)}")
-    matrix, distortion = reader.intrinsics(table, "rgbd")
-    return RGBDSettings(camera, reader.positive_int(table["width"], "rgbd.width"),
-                        reader.positive_int(table["height"], "rgbd.height"), matrix, distortion,
-                        reader.positive(table["depth_unit_m"], "rgbd.depth_unit_m"),
-                        reader.positive(table["rate_hz"], "rgbd.rate_hz"), cameras[camera])
-
-
-def imu_settings(reader: _Manifest, manifest: Mapping[str, Any], model: AssemblyModel) -> ImuSettings | None:
-    """The manifest's ``imu`` (``None`` where it has none)."""
-    if "imu" not in manifest:
-        return None
-    table = reader.keys(manifest["imu"], IMU_KEYS, IMU_KEYS, "imu.")
-    parts = reader.names(table["parts"], "imu.parts", "part names")
-    unknown = [p for p in parts if p not in model.part_index]
-    if unknown:
-        raise reader.fail("imu.parts", f"unknown part {unknown[0]!r}; the model '{model.name}' has "
-                                       f"{', '.join(model.part_names)}")
-    return ImuSettings(reader.positive(table["rate_hz"], "imu.rate_hz"), tuple(parts))
-
-
-# --------------------------------------------------------------------------------- tables
-class Table(dict):
-    """Numeric columns by name (``{column: (K,) float64}``), and ``lines`` (K,), the file line of
-    each row (blank lines skipped), for error messages."""
-
-    lines: NDArray[np.int64]
-
-
-def read_table(path: Path, required: Sequence[str] = ("timestamp",)) -> Table:
-    """Numeric CSV columns by name; every row complete and finite, timestamps non-decreasing.
-
-    A well-formed table (no blank line, every value a finite number) is parsed by numpy in one
-    pass; anything else goes through the row-by-row reader, whose error names the line and the
-    field, so both give the same arrays and the same errors."""
-    return _read_table_fast(path, required) or _read_table_checked(path, required)
-
-
-_BLANK_LINE = re.compile(rb"\n[ \t\r]*\n|^[ \t\r]*\n")
-
-
-def _read_table_fast(path: Path, required: Sequence[str]) -> Table | None:
-    """The table by ``np.loadtxt``, or ``None`` where the file needs the checked reader."""
-    try:
-        data = path.read_bytes()
-    except OSError:
-        return None
-    first, _, body = data.partition(b"\n")
-    header = [h.strip() for h in next(csv.reader([first.decode("utf-8", "replace")]), [])]
-    if not header or any(c not in header for c in required) or len(set(header)) != len(header) \
-            or "timestamp" not in header or not body.strip() or _BLANK_LINE.search(body) or b'"' in body:
-        return None
-    try:
-        values = np.loadtxt(io.BytesIO(body), delimiter=",", dtype=np.float64, ndmin=2)
-    except ValueError:
-        return None
-    if values.shape[1] != len(header) or not np.isfinite(values).all():
-        return None
-    values = values.reshape(-1, len(header))
-    if (np.diff(values[:, header.index("timestamp")]) < 0).any():
-        return None
-    table = Table((name, values[:, i].copy()) for i, name in enumerate(header))
-    table.lines = np.arange(2, len(values) + 2, dtype=np.int64)
-    return table
-
-
-def _read_table_checked(path: Path, required: Sequence[str]) -> Table:
-    header, records = read_records(path, required, DatasetFormatError)
-    rows = []
-    for line, fields in records:
-        values = []
-        for name, text in fields.items():
-            try:
-                value = float(text)
-            except ValueError:
-                raise DatasetFormatError(path, line, name, f"not a number: {text!r}") from None
-            if not math.isfinite(value):
-                raise DatasetFormatError(path, line, name, f"must be finite, got {text!r}")
-            values.append(value)
-        rows.append(values)
-    values = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
-    table = Table((name, values[:, i]) for i, name in enumerate(header))
-    table.lines = np.array([line for line, _ in records], dtype=np.int64)
-    timestamp = table["timestamp"]
-    backwards = np.flatnonzero(np.diff(timestamp) < 0)
-    if backwards.size:
-        k = int(backwards[0]) + 1
-        raise DatasetFormatError(path, int(table.lines[k]), "timestamp",
-                                 f"time goes back from {timestamp[k - 1]} to {timestamp[k]}: rows must be in time order")
-    return table
-
-
-def whole_numbers(path: Path, table: Table, name: str, low: int = 0, high: float = math.inf) -> NDArray[np.int64]:
-    """The column ``name`` of ``table`` as integers in ``[low, high]``."""
-    values = table[name]
-    bad = np.flatnonzero((values != np.round(values)) | (values < low) | (values > high))
-    if bad.size:
-        allowed = f">= {low}" if math.isinf(high) else f"in {low}..{int(high)}"
-        raise DatasetFormatError(path, int(table.lines[bad[0]]), name,
-                                 f"must be an integer {allowed}, got {float(values[bad[0]])!r}")
-    return values.astype(np.int64)
-
-
-def write_rows(path: Path, header: Sequence[str], rows: Iterable[Iterable[int | float]]) -> None:
-    """A CSV table of numbers written as ``repr`` (floats read back identical)."""
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
-        writer.writerows([repr(v) for v in row] for row in rows)
-
-
 # --------------------------------------------------------------------------------- markers
 MARKER_COLUMNS = ("timestamp", "marker", "x", "y", "z", "qx", "qy", "qz", "qw")
-QUATERNION_TOLERANCE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -246,17 +89,6 @@ class MarkerTable:
         poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
         values = np.concatenate([poses[:, :3, 3], Rotation.from_matrix(poses[:, :3, :3]).as_quat()], axis=1)
         return cls(np.asarray(timestamp, dtype=np.float64), np.asarray(marker, dtype=np.int64), values)
-
-
-def poses_from_values(values: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """(K, 4, 4) from (K, 7) ``x, y, z, qx, qy, qz, qw``; None if a quaternion is not unit."""
-    norm = np.linalg.norm(values[:, 3:], axis=1)
-    if (np.abs(norm - 1.0) > QUATERNION_TOLERANCE).any():
-        return None
-    poses = np.tile(np.eye(4), (len(values), 1, 1))
-    poses[:, :3, :3] = Rotation.from_quat(values[:, 3:] / norm[:, None]).as_matrix()
-    poses[:, :3, 3] = values[:, :3]
-    return poses
 
 
 def read_markers(path: Path, owners: set[int]) -> MarkerTable:

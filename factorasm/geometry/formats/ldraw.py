@@ -369,62 +369,71 @@ def load_ldraw(
         raise LDrawMissingFileError(str(top))
     top = top.resolve()
     roots = [Path(d) for d in search_dirs] if search_dirs is not None else _default_roots(top)
-    resolver = _Resolver(roots)
     pattern = re.compile(stud_pattern, re.IGNORECASE) if isinstance(stud_pattern, str) else stud_pattern
-    cache: dict[Path, _ParsedFile] = {}
-    triangles: list[NDArray[np.float64]] = []
-    studs: list[LDrawPlacement] = []
+    walker = _Walker(_Resolver(roots), pattern, expand_studs)
+    walker.walk(top, np.eye(4), False, (top,))
+    if walker.triangles:
+        flat = np.stack(walker.triangles).reshape(-1, 3) @ LDRAW_TO_ZUP.T * LDU_METRES
+        out = flat.reshape(-1, 3, 3)
+    else:
+        out = np.zeros((0, 3, 3))
+    return LDrawGeometry(top, out.astype(np.float64), tuple(walker.studs))
 
-    # A point p in LDU/LDraw axes maps to s * C @ p in metres/z-up; an LDraw affine (A, t)
-    # therefore becomes (C A C^T, s C t) in z-up metres.
-    to_zup = np.eye(4)
-    to_zup[:3, :3] = LDRAW_TO_ZUP
 
-    def parsed_file(file: Path) -> _ParsedFile:
-        if file not in cache:
-            cache[file] = _parse(file)
-        return cache[file]
+_TO_ZUP = np.eye(4)
+_TO_ZUP[:3, :3] = LDRAW_TO_ZUP
+"""(4, 4) :data:`LDRAW_TO_ZUP`: a point ``p`` in LDU and LDraw axes is ``s C p`` in metres, z up, so an
+LDraw affine map ``(A, t)`` becomes ``(C A C^T, s C t)``."""
 
-    def walk(file: Path, matrix: NDArray[np.float64], inverted: bool, stack: tuple[Path, ...]) -> None:
-        parsed = parsed_file(file)
+
+class _Walker:
+    """Visits a file and, depth first in file order, every file it references, collecting the
+    triangles (LDU, LDraw axes, each (3, 3)) and the stud placements (metres, z up)."""
+
+    def __init__(self, resolver: _Resolver, pattern: re.Pattern[str], expand_studs: bool) -> None:
+        self.resolver, self.pattern, self.expand_studs = resolver, pattern, expand_studs
+        self.cache: dict[Path, _ParsedFile] = {}
+        self.triangles: list[NDArray[np.float64]] = []
+        self.studs: list[LDrawPlacement] = []
+
+    def walk(self, file: Path, matrix: NDArray[np.float64], inverted: bool, stack: tuple[Path, ...]) -> None:
+        """Add ``file``'s polygons placed by ``matrix`` (4, 4, LDU, LDraw axes; ``inverted``: its
+        winding is mirrored) and those of its references; ``stack`` holds the files above it."""
+        if file not in self.cache:
+            self.cache[file] = _parse(file)
+        parsed = self.cache[file]
         for what, index in parsed.order:
             if what == "poly":
                 vertices = parsed.polygons[index] @ matrix[:3, :3].T + matrix[:3, 3]
                 if parsed.certified and inverted:
                     vertices = vertices[::-1]
-                triangles.append(vertices[[0, 1, 2]])
+                self.triangles.append(vertices[[0, 1, 2]])
                 if len(vertices) == 4:
-                    triangles.append(vertices[[0, 2, 3]])
-                continue
-            ref = parsed.references[index]
-            try:
-                child = resolver.find(ref.name, file)
-            except LDrawMissingFileError as error:
-                raise LDrawMissingFileError(ref.name, file, ref.line, error.searched) from None
-            if child in stack:
-                raise LDrawError(f"{file}, line {ref.line}: reference cycle through '{ref.name}'")
-            if len(stack) >= _MAX_DEPTH:
-                raise LDrawError(f"{file}, line {ref.line}: references nested deeper than {_MAX_DEPTH}")
-            child_matrix = matrix @ ref.matrix
-            child_inverted = inverted ^ ref.invert ^ bool(np.linalg.det(ref.matrix[:3, :3]) < 0)
-            is_stud = pattern.match(child.name.lower()) is not None
-            if is_stud:
-                source = f"{file.name}:{ref.line}"
-                metric = to_zup @ child_matrix @ to_zup.T
-                metric[:3, 3] *= LDU_METRES
-                studs.append(LDrawPlacement(child.name.lower(), metric, _stud_pose(metric, source), source))
-                if not expand_studs:
-                    continue
-            walk(child, child_matrix, child_inverted, (*stack, child))
+                    self.triangles.append(vertices[[0, 2, 3]])
+            else:
+                self._reference(file, parsed.references[index], matrix, inverted, stack)
 
-    walk(top, np.eye(4), False, (top,))
-    if triangles:
-        stacked = np.stack(triangles)
-        flat = stacked.reshape(-1, 3) @ LDRAW_TO_ZUP.T * LDU_METRES
-        out = flat.reshape(-1, 3, 3)
-    else:
-        out = np.zeros((0, 3, 3))
-    return LDrawGeometry(top, out.astype(np.float64), tuple(studs))
+    def _reference(self, file: Path, ref: _Reference, matrix: NDArray[np.float64], inverted: bool,
+                   stack: tuple[Path, ...]) -> None:
+        """Follow one reference of ``file``: record a stud placement, and walk the child file."""
+        try:
+            child = self.resolver.find(ref.name, file)
+        except LDrawMissingFileError as error:
+            raise LDrawMissingFileError(ref.name, file, ref.line, error.searched) from None
+        if child in stack:
+            raise LDrawError(f"{file}, line {ref.line}: reference cycle through '{ref.name}'")
+        if len(stack) >= _MAX_DEPTH:
+            raise LDrawError(f"{file}, line {ref.line}: references nested deeper than {_MAX_DEPTH}")
+        child_matrix = matrix @ ref.matrix
+        child_inverted = inverted ^ ref.invert ^ bool(np.linalg.det(ref.matrix[:3, :3]) < 0)
+        if self.pattern.match(child.name.lower()) is not None:
+            source = f"{file.name}:{ref.line}"
+            metric = _TO_ZUP @ child_matrix @ _TO_ZUP.T
+            metric[:3, 3] *= LDU_METRES
+            self.studs.append(LDrawPlacement(child.name.lower(), metric, _stud_pose(metric, source), source))
+            if not self.expand_studs:
+                return
+        self.walk(child, child_matrix, child_inverted, (*stack, child))
 
 
 __all__ = [

@@ -24,8 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyModel, Joint
+from factorasm.assembly.modelfile import BUILTIN_MODELS
 
 Array = NDArray[np.float64]
+BLOCKS_MODEL = BUILTIN_MODELS / "duplo_blocks.toml"
+"""The shipped model of the blocks twin, whose part types :data:`STUDS` describes."""
 PITCH_M = 0.0159
 HEIGHT_M = 0.0192
 STUDS = {"brick_2x2": (2, 2), "brick_2x4": (4, 2)}

@@ -4,17 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from factorasm.twins.chair.config import check_knobs, knobs_from_text
-
-PROBABILITIES = ("error_rate", "wrong_slot_share", "disassembly_rate", "subassembly_rate", "reposition_rate",
-                 "lift_rate", "steady_rate", "pause_rate", "imu_drop_rate", "imu_drop_burst", "under_weight", "late_notice")
-POSITIVE = ("attach_median_s", "detach_ratio", "gap_median_s", "pause_median_s", "hand_speed_m_per_s", "imu_rate_hz",
-            "rgbd_rate_hz", "stored_rate_hz", "search_rate_hz", "accel_range_g", "gyro_range_dps")
+from factorasm.twins.common.knobs import Knobs
 
 
 @dataclass(frozen=True)
-class BlocksTwinConfig:
-    """Knobs of the blocks twin. Where a default comes from:
+class BlocksTwinConfig(Knobs):
+    """Knobs of the blocks twin (validated as :class:`~factorasm.twins.common.knobs.Knobs` says,
+    and ``keyframed_videos`` at most ``videos``; :meth:`with_knobs` sets some from text). Where a
+    default comes from:
 
     - ``videos`` 145, ``keyframed_videos`` 61: the paper's study (Sec. V-B).
     - Builders (:mod:`~factorasm.twins.blocks.builder`): ``error_rate`` 0.47,
@@ -97,16 +94,19 @@ class BlocksTwinConfig:
     search_rate_hz: float = 2.0
     camera_latency_ms: float = 40.0
 
+    PROBABILITIES = ("error_rate", "wrong_slot_share", "disassembly_rate", "subassembly_rate", "reposition_rate",
+                     "lift_rate", "steady_rate", "pause_rate", "imu_drop_rate", "imu_drop_burst", "under_weight",
+                     "late_notice")
+    POSITIVE = ("attach_median_s", "detach_ratio", "gap_median_s", "pause_median_s", "hand_speed_m_per_s",
+                "imu_rate_hz", "rgbd_rate_hz", "stored_rate_hz", "search_rate_hz", "accel_range_g", "gyro_range_dps")
+    CLOSED = ("under_weight",)
+    WHOLE = ("videos",)
+
     def __post_init__(self) -> None:
-        check_knobs(self, PROBABILITIES, POSITIVE, closed=("under_weight",), whole=("videos",))
+        super().__post_init__()
         if int(self.keyframed_videos) != self.keyframed_videos or not 0 <= self.keyframed_videos <= self.videos:
             raise ValueError(f"twin knob keyframed_videos must be a whole number in [0, videos={self.videos}], "
                              f"got {self.keyframed_videos}")
-
-    @classmethod
-    def with_knobs(cls, knobs: dict[str, str]) -> BlocksTwinConfig:
-        """The defaults with some knobs set from text (``{"videos": "6"}``)."""
-        return knobs_from_text(cls, knobs)
 
     @classmethod
     def small(cls, videos: int = 4) -> BlocksTwinConfig:

@@ -32,9 +32,10 @@ from factorasm.assembly.labels import LabelRow, rows_for_action
 from factorasm.twins.blocks.bricks import HEIGHT_M, Slot, stack_joints
 from factorasm.twins.blocks.builder import Step
 from factorasm.twins.blocks.config import BlocksTwinConfig
-from factorasm.twins.common.motion import MIN_JERK_PEAK, Choreography
-from factorasm.twins.blocks.rgbd import BASKET_FLOOR_M
+from factorasm.twins.common.motion import MIN_JERK_PEAK, Choreography, yaw_pose
+from factorasm.twins.blocks.meshes import BASKET_FLOOR_M
 from factorasm.geometry.lie import se3_exp, so3_exp, so3_log
+from factorasm.geometry.se3 import make_pose
 
 Array = NDArray[np.float64]
 WORK_PLACE = np.array([0.02, 0.03, 0.0])
@@ -49,6 +50,8 @@ LIFT_M = 0.1
 MIN_CHANGE_MARGIN_S = 0.2
 MAX_TURN_RAD_S = 4.0
 """Peak angular speed of a hand turning what it holds (a brisk wrist turn)."""
+PALM_DOWN = se3_exp([np.pi, 0.0, 0.0, 0.0, 0.0, 0.0])
+"""A hand frame's half turn about its x axis: its z (the palm normal) then points down."""
 
 
 @dataclass
@@ -185,7 +188,8 @@ class _Stage:
         a quarter turn of the brick allows."""
         best = None
         for quarter in range(4):
-            hand = pose @ _offset([0, 0, height + GRASP_CLEARANCE_M]) @ _rz(quarter * np.pi / 2) @ _rx(np.pi)
+            hand = pose @ make_pose(translation=[0, 0, height + GRASP_CLEARANCE_M]) @ yaw_pose(quarter * np.pi / 2) \
+                @ PALM_DOWN
             score = hand[1, 0]
             if best is None or score > best[0]:
                 best = (score, hand)
@@ -197,7 +201,7 @@ class _Stage:
         h = self.hand[hand]
         t = self.move_to((h,), h, self.grasp_pose(self.chore.current[self.index([top])[0]], self._top_height(parts, top)), start)
         t = self.set_grip(hand, t + dwell, 1.0)
-        lifted = self.travel(self.grasp(hand, parts, t), _offset([0, 0, LIFT_M]), t, minimum=0.4)
+        lifted = self.travel(self.grasp(hand, parts, t), make_pose(translation=[0, 0, LIFT_M]), t, minimum=0.4)
         return t, lifted
 
     def _top_height(self, parts: Sequence[str], top: str) -> float:
@@ -213,8 +217,8 @@ class _Stage:
         h = self.hand[hand]
         group = (*self.index(parts), h)
         i = self.index([lead])[0]
-        t = self.move_to(group, i, _offset([0, 0, APPROACH_M]) @ target, start)
-        t = self.move_to(group, i, _offset([0, 0, 0.004]) @ target, t, minimum=align)
+        t = self.move_to(group, i, make_pose(translation=[0, 0, APPROACH_M]) @ target, start)
+        t = self.move_to(group, i, make_pose(translation=[0, 0, 0.004]) @ target, t, minimum=align)
         contact = self.move_to(group, i, target, t, minimum=0.12 if press else 0.25)
         self.release(hand, contact)
         opened = self.set_grip(hand, contact + self.rng.uniform(0.15, 0.5), 0.2)
@@ -223,7 +227,7 @@ class _Stage:
     def withdraw(self, hand: str, start: float, rest: bool = False) -> float:
         """Take the hand back to where it waits (off the table when ``rest``)."""
         h = self.hand[hand]
-        rest = _offset((REST if rest else READY)[hand]) @ _rz(np.pi / 2) @ _rx(np.pi)
+        rest = make_pose(translation=(REST if rest else READY)[hand]) @ yaw_pose(np.pi / 2) @ PALM_DOWN
         end = self.move_to((h,), h, rest, start)
         self.busy_hand[hand] = end
         return end
@@ -236,7 +240,8 @@ class _Stage:
         a corner towards the builder."""
         centre = self.chore.current[list(self.index(parts)), :3, 3].mean(axis=0)
         top = max(self.chore.current[i, 2, 3] for i in self.index(parts))
-        return _offset([centre[0] - 0.03, centre[1] - 0.035, top + HEIGHT_M + 0.015]) @ _rz(np.pi / 2 + 0.4) @ _rx(np.pi)
+        return make_pose(translation=[centre[0] - 0.03, centre[1] - 0.035, top + HEIGHT_M + 0.015]) \
+            @ yaw_pose(np.pi / 2 + 0.4) @ PALM_DOWN
 
     def steady(self, pose: Array, start: float, until: float) -> None:
         """The left hand goes to ``pose`` from ``start`` (as soon as it is free), grips until
@@ -254,7 +259,7 @@ def perform(model: AssemblyModel, target: str, target_stack: dict[str, Slot], st
             config: BlocksTwinConfig, rng: np.random.Generator) -> Performance:
     """Turn a build into motion, labels and state changes (module docstring). Raises
     ``RuntimeError`` if a state change would not fall strictly inside its labelled action."""
-    basket = _offset(BASKET_CENTRE) @ _rz(rng.uniform(-0.1, 0.1))
+    basket = make_pose(translation=BASKET_CENTRE) @ yaw_pose(rng.uniform(-0.1, 0.1))
     stage = _Stage(model, config, rng, Choreography(_initial_poses(model, basket, rng)))
     labels: list[LabelRow] = []
     changes: list[tuple[float, AssemblyState]] = []
@@ -300,7 +305,7 @@ def _do(stage: _Stage, step: Step, start: float) -> tuple[float, float, float]:
         return _pull(stage, step, start, stage.log_normal(config.attach_median_s * config.detach_ratio))
     if step.in_hand and step.kind == "position":  # hold a brick up in the right hand
         _, t = stage.fetch("right", [step.part], step.part, start, dwell)
-        air = _offset(WORK_PLACE + [0.09, -0.09, 0.12]) @ _rz(rng.uniform(-0.5, 0.5))
+        air = make_pose(translation=WORK_PLACE + [0.09, -0.09, 0.12]) @ yaw_pose(rng.uniform(-0.5, 0.5))
         t = stage.move_to((*stage.index([step.part]), stage.hand["right"]), stage.index([step.part])[0], air, t)
         stage.in_hand[step.part] = step.slot
         stage.busy_hand["right"] = t
@@ -318,8 +323,8 @@ def _do(stage: _Stage, step: Step, start: float) -> tuple[float, float, float]:
         return begin, change, opened
     if step.kind == "position":
         if stage.frame is None:
-            stage.frame = _offset(WORK_PLACE + [*(rng.normal(size=2) * 0.03), -step.slot.level * HEIGHT_M]) \
-                @ _rz(rng.uniform(-np.pi, np.pi))
+            stage.frame = make_pose(translation=WORK_PLACE + [*(rng.normal(size=2) * 0.03), -step.slot.level * HEIGHT_M]) \
+                @ yaw_pose(rng.uniform(-np.pi, np.pi))
         _, t = stage.fetch("right", [step.part], step.part, start, dwell)
         contact, opened = stage.place("right", [step.part], step.part, stage.lattice_pose(step.slot), t, 0.3, press=False)
         stage.stack[step.part] = step.slot
@@ -350,7 +355,7 @@ def _under(stage: _Stage, step: Step, start: float, dwell: float, align: float) 
     model_parts = list(stage.stack)
     centre = stage.chore.current[list(stage.index(model_parts)), :3, 3].mean(axis=0)
     yaw = np.arctan2(stage.frame[1, 0], stage.frame[0, 0]) + step.slot.quarter * np.pi / 2
-    beside = _offset([centre[0] + 0.11, centre[1] + stage.rng.normal() * 0.02, 0.0]) @ _rz(yaw)
+    beside = make_pose(translation=[centre[0] + 0.11, centre[1] + stage.rng.normal() * 0.02, 0.0]) @ yaw_pose(yaw)
     _, t = stage.fetch("right", [step.part], step.part, start, dwell * 0.5)
     _, opened = stage.place("right", [step.part], step.part, beside, t, 0.3, press=False)
     label_start = stage.withdraw("right", opened) + stage.rng.uniform(0.2, 1.0)
@@ -400,12 +405,12 @@ def _between(stage: _Stage, t: float) -> float:
     if lift:  # turn it over in hand and back
         tilt = se3_exp([*(rng.normal(size=2) * 0.5), 0.0, 0.0, 0.0, 0.0])
         pivot = stage.chore.current[anchor, :3, 3]
-        turn = _offset(pivot) @ tilt @ _offset(-pivot)
+        turn = make_pose(translation=pivot) @ tilt @ make_pose(translation=-pivot)
         t = stage.travel(group, turn, t, minimum=0.8) + rng.uniform(0.5, 2.0)
         t = stage.travel(group, np.linalg.inv(turn), t, minimum=0.8)
-    shift = _offset([*(rng.normal(size=2) * 0.03), 0.0])
+    shift = make_pose(translation=[*(rng.normal(size=2) * 0.03), 0.0])
     centre = before[:3, 3]
-    target = shift @ _offset(centre) @ _rz(rng.uniform(-1.2, 1.2)) @ _offset(-centre) @ before
+    target = shift @ make_pose(translation=centre) @ yaw_pose(rng.uniform(-1.2, 1.2)) @ make_pose(translation=-centre) @ before
     _, opened = stage.place("right", parts, parts[0], target, t, 0.3, press=False)
     stage.frame = target @ np.linalg.inv(before) @ stage.frame
     return stage.withdraw("right", opened)
@@ -420,7 +425,7 @@ def _free_spot(stage: _Stage) -> Array:
         taken = np.linalg.norm(stage.chore.current[: len(stage.model.part_names), :2, 3] - spot, axis=1).min()
         if taken > 0.07 and abs(spot[0]) < 0.3 and abs(spot[1]) < 0.22:
             break
-    return _offset([*spot, 0.0]) @ _rz(stage.rng.uniform(-np.pi, np.pi))
+    return make_pose(translation=[*spot, 0.0]) @ yaw_pose(stage.rng.uniform(-np.pi, np.pi))
 
 
 def _initial_poses(model: AssemblyModel, basket: Array, rng: np.random.Generator) -> Array:
@@ -431,15 +436,15 @@ def _initial_poses(model: AssemblyModel, basket: Array, rng: np.random.Generator
     for k in order:
         column, row = divmod(int(k), 4)
         position = [(column - 0.5) * 0.12 + rng.uniform(-0.01, 0.01), (row - 1.5) * 0.045, BASKET_FLOOR_M]
-        poses.append(basket @ _offset(position) @ _rz(rng.uniform(-0.12, 0.12) + np.pi * rng.integers(2)))
-    rests = [_offset(REST[h]) @ _rz(np.pi / 2) @ _rx(np.pi) for h in ("right", "left")]
+        poses.append(basket @ make_pose(translation=position) @ yaw_pose(rng.uniform(-0.12, 0.12) + np.pi * rng.integers(2)))
+    rests = [make_pose(translation=REST[h]) @ yaw_pose(np.pi / 2) @ PALM_DOWN for h in ("right", "left")]
     return np.stack([*poses, *rests])
 
 
 def _reference(target_stack: dict[str, Slot], rng: np.random.Generator) -> dict[str, Array]:
     """The reference model's brick poses (a second set of bricks, standing in the lower right)."""
     lowest = min(s.level for s in target_stack.values())
-    frame = _offset(REFERENCE_PLACE + [0.0, 0.0, -lowest * HEIGHT_M]) @ _rz(rng.uniform(-0.3, 0.3))
+    frame = make_pose(translation=REFERENCE_PLACE + [0.0, 0.0, -lowest * HEIGHT_M]) @ yaw_pose(rng.uniform(-0.3, 0.3))
     return {part: frame @ slot.pose() for part, slot in target_stack.items()}
 
 
@@ -451,16 +456,3 @@ def _skin(rng: np.random.Generator) -> tuple[float, float, float]:
     base = np.array(SKIN_TONES[int(rng.integers(len(SKIN_TONES)))])
     return tuple(float(v) for v in np.clip(base * rng.uniform(0.93, 1.07, 3), 0.0, 1.0))
 
-
-def _offset(translation: Sequence[float] | Array) -> Array:
-    pose = np.eye(4)
-    pose[:3, 3] = translation
-    return pose
-
-
-def _rz(angle: float) -> Array:
-    return se3_exp([0.0, 0.0, angle, 0.0, 0.0, 0.0])
-
-
-def _rx(angle: float) -> Array:
-    return se3_exp([angle, 0.0, 0.0, 0.0, 0.0, 0.0])

@@ -16,6 +16,10 @@ hidden by hands, ``fully_occluded_share`` (at least 95% hidden), and ``mean_hidd
 hidden share). The paper gives 145 videos, 61 keyframed, 311 unique assemblies (132 over the
 keyframed videos), many occurring once, and the model "usually completely occluded during a
 manipulation action".
+
+The figures describe blocks datasets only: a dataset of another assembly (the chair twin) is
+refused (:class:`NotBlocksDatasetError`), as its figures beside the paper's would compare
+nothing.
 """
 
 from __future__ import annotations
@@ -26,20 +30,34 @@ from pathlib import Path
 
 import numpy as np
 
+from factorasm.assembly import load_model
 from factorasm.assembly.labels import read_labels, state_sequence
 from factorasm.data.format.dataset import read_manifest
-from factorasm.data.format.streams import read_table
-from factorasm.errors import DatasetFormatError
+from factorasm.data.format.tables import read_table
+from factorasm.errors import DatasetFormatError, FactorasmError
+from factorasm.twins.blocks.bricks import BLOCKS_MODEL
 
 PAPER = {"videos": 145, "keyframed_videos": 61, "unique_assemblies": 311, "unique_assemblies_keyframed": 132}
 
 
+class NotBlocksDatasetError(FactorasmError, ValueError):
+    """A dataset whose model is not the blocks model: the statistics describe blocks datasets."""
+
+
 def blocks_statistics(root: str | Path) -> dict[str, float | int | None]:
-    """The figures of the dataset at ``root`` (module docstring); twin-only ones are ``None``
-    for a dataset without ``truth/summary.json``."""
+    """The figures of the blocks dataset at ``root`` (module docstring); twin-only ones are
+    ``None`` for a dataset without ``truth/summary.json``. A dataset whose model describes
+    another assembly than :data:`~factorasm.twins.blocks.bricks.BLOCKS_MODEL` (other parts,
+    contacts or rules) raises :class:`NotBlocksDatasetError` naming it and its model."""
     root = Path(root)
     dataset, videos = read_manifest(root)
     model = dataset.model
+    blocks = load_model(BLOCKS_MODEL)
+    if model.fingerprint != blocks.fingerprint:
+        raise NotBlocksDatasetError(
+            f"{root}: dataset {dataset.name!r} is of the model {model.name!r} ({dataset.model_path}); `factorasm stats` "
+            f"describes blocks datasets (model {blocks.name!r}) beside the paper's block-building study, and has "
+            f"nothing to say of another assembly (`factorasm check` summarises any dataset)")
     seen: Counter[object] = Counter()
     keyframed_seen: set[object] = set()
     keyframed, actions, lengths, durations = 0, [], [], []

@@ -42,7 +42,6 @@ from numpy.typing import NDArray
 from factorasm.assembly import AssemblyModel, AssemblyState, load_model
 from factorasm.assembly.actions import Action
 from factorasm.assembly.labels import LabelRow, rows_for_action
-from factorasm.assembly.modelfile import BUILTIN_MODELS
 from factorasm.data.format.dataset import write_manifest, write_video
 from factorasm.data.format.streams import (
     ImuSettings,
@@ -52,19 +51,20 @@ from factorasm.data.format.streams import (
     VideoStreams,
     state_segments,
 )
+from factorasm.twins.blocks.bricks import BLOCKS_MODEL
 from factorasm.twins.blocks.builder import BuildHabits, plan_build
 from factorasm.twins.blocks.config import BlocksTwinConfig
 from factorasm.twins.blocks.imu import imu_tables
 from factorasm.twins.blocks.scene import Performance, perform
 from factorasm.twins.blocks.targets import target_stacks
-from factorasm.twins.chair.config import config_dict
-from factorasm.twins.blocks.rgbd import Brick, Hand, RGBDCamera, Scene, SceneRenderer, visible_without_hands
+from factorasm.twins.common.knobs import config_dict
+from factorasm.twins.blocks.hands import Hand
+from factorasm.twins.blocks.rgbd import Brick, RGBDCamera, Scene, SceneRenderer, visible_without_hands
 from factorasm.twins.blocks.structured_light import SensorEffects, sense
 from factorasm.errors import FactorasmError
 from factorasm.processes import check_main_guard, exit_with_parent
 
 Array = NDArray[np.float64]
-BLOCKS_MODEL = BUILTIN_MODELS / "duplo_blocks.toml"
 CAMERA_NAME = "overhead"
 SHOULDERS = {"right": np.array([0.2, -0.55, 0.35]), "left": np.array([-0.2, -0.55, 0.35])}
 FOREARM_M = 0.27

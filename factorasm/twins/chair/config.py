@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-from typing import Any, TypeVar
+from dataclasses import dataclass
 
-import numpy as np
+from factorasm.twins.common.knobs import Knobs, config_dict
 
-PROBABILITIES = ("mate_fraction", "manual_order", "swap_rate", "error_rate", "reposition_rate", "flip_rate", "dropout",
-                 "hand_occlusion", "occlusion_persistence", "noise_correlation", "slack_residual")
-POSITIVE = ("frame_rate_hz", "action_median_s", "gap_median_s", "final_gap_median_s", "youtuber_slowdown",
-            "hand_speed_m_per_s", "fasten_min_s", "marker_length_m", "marker_noise_px", "focal_px")
+__all__ = ["TwinConfig", "config_dict"]  # config_dict: imported from here before twins/common/knobs.py held it
 
 
 @dataclass(frozen=True)
-class TwinConfig:
-    """Difficulty knobs of the IKEA-chair twin. Where a default comes from:
+class TwinConfig(Knobs):
+    """Difficulty knobs of the IKEA-chair twin (validated as :class:`~factorasm.twins.common.knobs.Knobs`
+    says; :meth:`with_knobs` sets some from text). Where a default comes from:
 
     - ``participants``, ``frame_rate_hz``: the paper's study (9 people x 2 conditions, marker
       poses at 2 fps).
@@ -82,55 +79,9 @@ class TwinConfig:
     hand_occlusion: float = 0.25
     occlusion_persistence: float = 0.6
 
-    def __post_init__(self) -> None:
-        check_knobs(self, PROBABILITIES, POSITIVE, closed=("manual_order", "swap_rate"), whole=("participants",))
-
-    @classmethod
-    def with_knobs(cls, knobs: dict[str, str]) -> TwinConfig:
-        """The defaults with some knobs set from text (``{"dropout": "0.3"}``)."""
-        return knobs_from_text(cls, knobs)
-
-
-Config = TypeVar("Config")
-
-
-def check_knobs(config: object, probabilities: tuple[str, ...], positive: tuple[str, ...],
-                closed: tuple[str, ...] = (), whole: tuple[str, ...] = ()) -> None:
-    """Validate a twin's knobs: every one a finite number >= 0; ``probabilities`` in [0, 1)
-    ([0, 1] for those also in ``closed``); ``positive`` > 0; ``whole`` whole numbers >= 1.
-    ``ValueError`` names the knob."""
-    for name, value in asdict(config).items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-            raise ValueError(f"twin knob {name} must be a finite number, got {value!r}")
-        shut = name in closed
-        if name in probabilities and not (0.0 <= value <= 1.0 if shut else 0.0 <= value < 1.0):
-            raise ValueError(f"twin knob {name} must be in [0, 1{']' if shut else ')'}, got {value}")
-        if name in positive and value <= 0:
-            raise ValueError(f"twin knob {name} must be > 0, got {value}")
-        if value < 0:
-            raise ValueError(f"twin knob {name} must be >= 0, got {value}")
-        if name in whole and (int(value) != value or value < 1):
-            raise ValueError(f"twin knob {name} must be a whole number >= 1, got {value}")
-
-
-def knobs_from_text(cls: type[Config], knobs: dict[str, str]) -> Config:
-    """``cls()``'s defaults with some knobs set from text (``{"dropout": "0.3"}``)."""
-    fields = asdict(cls())
-    unknown = sorted(set(knobs) - set(fields))
-    if unknown:
-        raise ValueError(f"unknown twin knob {unknown[0]!r}; knobs: {', '.join(fields)}")
-    values = {}
-    for name, text in knobs.items():
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(f"twin knob {name} must be a number, got {text!r}") from None
-        if isinstance(fields[name], int) and value != round(value):
-            raise ValueError(f"twin knob {name} must be a whole number, got {text!r}")
-        values[name] = type(fields[name])(value)
-    return cls(**values)
-
-
-def config_dict(config: Any) -> dict[str, float]:
-    """The knobs as a plain dict (for manifests and reports)."""
-    return asdict(config)
+    PROBABILITIES = ("mate_fraction", "manual_order", "swap_rate", "error_rate", "reposition_rate", "flip_rate",
+                     "dropout", "hand_occlusion", "occlusion_persistence", "noise_correlation", "slack_residual")
+    POSITIVE = ("frame_rate_hz", "action_median_s", "gap_median_s", "final_gap_median_s", "youtuber_slowdown",
+                "hand_speed_m_per_s", "fasten_min_s", "marker_length_m", "marker_noise_px", "focal_px")
+    CLOSED = ("manual_order", "swap_rate")
+    WHOLE = ("participants",)

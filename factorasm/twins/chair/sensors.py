@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.geometry.lie import inverse, so3_exp
+from factorasm.geometry.lie import so3_exp
+from factorasm.geometry.se3 import invert
 
 Array = NDArray[np.float64]
 
@@ -109,7 +110,7 @@ def occluded_by_boxes(camera_world: Array, markers_world: Array, part_poses: Arr
     ``part_poses`` (T, N, 4, 4). The segment ``c + u (m - c)``, ``u in [0, 1 - 5 mm / |m - c|]``,
     is clipped against each box's slabs in the box's frame (Kay and Kajiya, SIGGRAPH 1986).
     """
-    to_part = inverse(part_poses)  # (T, N, 4, 4)
+    to_part = invert(part_poses)  # (T, N, 4, 4)
     c = np.einsum("tnij,tj->tni", to_part[..., :3, :3], camera_world) + to_part[..., :3, 3]  # (T, N, 3)
     m = np.einsum("tnij,tmj->tmni", to_part[..., :3, :3], markers_world) + to_part[:, None, :, :3, 3]  # (T, M, N, 3)
     d = m - c[:, None]
@@ -136,7 +137,7 @@ def detect_markers(part_poses: Array, camera_poses: Array, handled: NDArray[np.b
     same place; see :func:`persistent_bernoulli`).
     """
     markers_world = part_poses[:, layout.owner] @ layout.part_marker[None]  # (T, M, 4, 4)
-    in_camera = inverse(camera_poses)[:, None] @ markers_world
+    in_camera = invert(camera_poses)[:, None] @ markers_world
     position, normal = in_camera[..., :3, 3], in_camera[..., :3, 2]
     distance = np.linalg.norm(position, axis=-1)
     towards_camera = -position / distance[..., None]

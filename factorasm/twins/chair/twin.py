@@ -48,7 +48,7 @@ from factorasm.assembly.modelfile import BUILTIN_MODELS
 from factorasm.data.format.dataset import MarkerTable, write_dataset
 from factorasm.twins.chair.builds import build_actions, manual_steps
 from factorasm.twins.chair.config import TwinConfig
-from factorasm.twins.common.motion import Choreography, ornstein_uhlenbeck
+from factorasm.twins.common.motion import Choreography, ornstein_uhlenbeck, yaw_pose
 from factorasm.twins.chair.sensors import (
     MarkerCamera,
     MarkerLayout,
@@ -57,6 +57,7 @@ from factorasm.twins.chair.sensors import (
     persistent_bernoulli,
 )
 from factorasm.geometry.lie import se3_exp
+from factorasm.geometry.se3 import make_pose
 
 Array = NDArray[np.float64]
 CHAIR_MODEL = BUILTIN_MODELS / "ikea_chair.toml"
@@ -99,7 +100,7 @@ def twin_videos(seed: int = 0, config: TwinConfig | None = None) -> dict[str, ob
     rng = np.random.default_rng(seed)
     model = load_model(CHAIR_MODEL)
     bundles = marker_bundles(model)
-    cameras = {"top": np.eye(4), "bottom": _offset([0.0, CAMERA_BASELINE_M, 0.0])}  # T_head_camera (manifest)
+    cameras = {"top": np.eye(4), "bottom": make_pose(translation=[0.0, CAMERA_BASELINE_M, 0.0])}  # T_head_camera (manifest)
     true_cameras = {name: pose @ _small_pose(config.camera_calibration_deg, config.camera_calibration_m, rng)
                     for name, pose in cameras.items()}
     manual_rows = [parse_paper_label(text) for text in FINISHED_CHAIR]
@@ -183,14 +184,14 @@ class _Stage:
         """Turn a component about the vertical through its centre and slide it; returns the end."""
         group = self.index(parts)
         centre = self.choreography.current[list(group), :3, 3].mean(axis=0)
-        transform = _offset(centre + shift) @ se3_exp([0.0, 0.0, yaw, 0.0, 0.0, 0.0]) @ _offset(-centre)
+        transform = make_pose(translation=centre + shift) @ yaw_pose(yaw) @ make_pose(translation=-centre)
         return self.travel(group, transform, start, minimum=1.5)
 
     def show(self, parts: Sequence[str], start: float) -> float:
         """Lift a component rigidly 25 cm towards the camera, hold it up for 2-5 s (in the
         hands all along), put it back; returns the end time."""
         group = self.index(parts)
-        up = _offset(SHOW_LIFT_M)
+        up = make_pose(translation=SHOW_LIFT_M)
         lifted = self.travel(group, up, start, minimum=1.2)
         held = lifted + self.rng.uniform(2.0, 5.0)
         self.handled.append((group, lifted, held))
@@ -252,7 +253,7 @@ def _act(stage: _Stage, before: AssemblyState, after: AssemblyState, action: Act
             chore.current[list(stage.index(max(side_a, side_b, key=len))), :3, 3].mean(axis=0)
         away[2] = 0.0
         away = APPROACH_OFFSET_M * 1.5 * away / max(np.linalg.norm(away), 1e-9) + [0.0, 0.0, 0.05]
-        end = stage.travel(stage.index(mover), _offset(away), change)
+        end = stage.travel(stage.index(mover), make_pose(translation=away), change)
         stage.at_work -= set(mover)
         return change, max(end + 0.5, start + duration)
     comp_a, comp_b = before.component_of(a), before.component_of(b)
@@ -269,8 +270,8 @@ def _act(stage: _Stage, before: AssemblyState, after: AssemblyState, action: Act
     t = start
     if not set(comp_a) & stage.at_work:  # bring the first part to the work place
         centre = chore.current[list(anchor), :3, 3].mean(axis=0)
-        place = _offset(WORK_PLACE + [*(rng.normal(size=2) * 0.05), 0.0]) @ \
-            se3_exp([0.0, 0.0, rng.uniform(-0.3, 0.3), 0.0, 0.0, 0.0]) @ _offset(-centre)
+        place = make_pose(translation=WORK_PLACE + [*(rng.normal(size=2) * 0.05), 0.0]) @ \
+            yaw_pose(rng.uniform(-0.3, 0.3)) @ make_pose(translation=-centre)
         t = stage.travel(anchor, place, t)
         stage.at_work |= set(comp_a)
     ia, ib = stage.index([a, b])
@@ -279,7 +280,8 @@ def _act(stage: _Stage, before: AssemblyState, after: AssemblyState, action: Act
     mated = nominal @ se3_exp(slack)
     direction = mated[:3, 3] - chore.current[list(anchor), :3, 3].mean(axis=0)
     direction[2] = 0.0
-    approach = _offset(APPROACH_OFFSET_M * direction / max(np.linalg.norm(direction), 1e-9) + [0.0, 0.0, 0.06]) @ mated
+    approach = make_pose(translation=APPROACH_OFFSET_M * direction / max(np.linalg.norm(direction), 1e-9)
+                         + [0.0, 0.0, 0.06]) @ mated
     carry = approach @ np.linalg.inv(chore.current[ib])
     align = rng.uniform(1.0, 2.5) * stage.slow
     carry_time = chore.travel_time(mover, carry, config.hand_speed_m_per_s, 1.0)
@@ -333,12 +335,6 @@ def _record(model: AssemblyModel, bundles: dict[str, dict[int, Array]], true_cam
     return tables
 
 
-def _offset(translation: Sequence[float] | Array) -> Array:
-    pose = np.eye(4)
-    pose[:3, 3] = translation
-    return pose
-
-
 def _small_pose(sigma_deg: float, sigma_m: float, rng: np.random.Generator, log: bool = False) -> Array:
     """A random small rigid error ``Exp(xi)``, ``xi ~ N(0, diag(sigma_deg^2 I, sigma_m^2 I))``
     (its tangent ``xi`` (6,) when ``log``)."""
@@ -349,7 +345,7 @@ def _small_pose(sigma_deg: float, sigma_m: float, rng: np.random.Generator, log:
 def _table_pose(rng: np.random.Generator) -> Array:
     """A loose part on the table around the work place: turned about the vertical, in a band
     0.45-0.8 m further away or to the sides."""
-    pose = se3_exp([0.0, 0.0, rng.uniform(-np.pi, np.pi), 0.0, 0.0, 0.0])
+    pose = yaw_pose(rng.uniform(-np.pi, np.pi))
     angle = rng.uniform(-0.45 * np.pi, 0.45 * np.pi)
     reach = rng.uniform(0.45, 0.8)
     pose[:3, 3] = WORK_PLACE + [reach * np.sin(angle), 0.6 * reach * np.cos(angle), 0.0]

@@ -30,7 +30,8 @@ import numpy as np
 from factorasm.assembly.labels import actions_from_labels, state_sequence
 from factorasm.data.format.dataset import Dataset
 from factorasm.errors import FactorasmError
-from factorasm.geometry.lie import inverse, so3_log
+from factorasm.geometry.lie import so3_log
+from factorasm.geometry.se3 import invert
 
 LEAD_S = 2.0
 
@@ -85,7 +86,7 @@ def audit_dataset(dataset: Dataset, tol_m: float = 0.03, tol_deg: float = 10.0) 
             window = np.flatnonzero((times >= labelled.start - LEAD_S) & (times <= labelled.end + frame + 1e-9))
             ia, ib = parts.index(a), parts.index(b)
             both = observations.observed[window, ia] & observations.observed[window, ib]
-            error = inverse(nominal) @ inverse(observations.poses[window, ia]) @ observations.poses[window, ib]
+            error = invert(nominal) @ invert(observations.poses[window, ia]) @ observations.poses[window, ib]
             within = both & (np.linalg.norm(error[:, :3, 3], axis=1) <= tol_m) \
                 & (np.degrees(np.linalg.norm(so3_log(error[:, :3, :3]), axis=1)) <= tol_deg)
             counts[0] += 1

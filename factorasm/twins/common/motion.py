@@ -21,11 +21,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.geometry.lie import so3_exp, so3_log
+from factorasm.geometry.lie import se3_exp, so3_exp, so3_log
 
 Array = NDArray[np.float64]
 MIN_JERK_PEAK = 1.875
 """Peak speed of the minimum-jerk profile, in units of mean speed."""
+
+
+def yaw_pose(angle: float) -> Array:
+    """(4, 4) turn by ``angle`` radians about the vertical z axis, as the exponential map gives it:
+    ``se3_exp([0, 0, angle, 0, 0, 0])``. The twins' files are made with it; the same rotation by
+    Rodrigues' formula (:func:`factorasm.geometry.se3.rot_z`) differs from it in the last bits."""
+    return se3_exp([0.0, 0.0, angle, 0.0, 0.0, 0.0])
 
 
 def min_jerk(tau: Array) -> Array:
