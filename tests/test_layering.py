@@ -2,7 +2,7 @@
 
 Every ``import x``, ``from x import y`` (``y`` itself a submodule where it is one),
 ``importlib.import_module("literal")`` (an f-string: its literal head), ``__import__("literal")``
-and a deprecated alias's ``factorasm._moved.forward("old", "new")`` counts, at module level and
+counts, at module level and
 inside functions alike (a lazy import is still a circle or an upward reach); imports under
 ``if TYPE_CHECKING:`` are not runtime imports and are skipped. An edge goes to the most specific
 module named (``from a.b import c`` is ``a.b.c`` where that is a module, ``a.b`` otherwise); the
@@ -64,23 +64,10 @@ sequences, so it needs the algebra and the segments but no data, twin or factor.
 OUTSIDE = ("benchmarks",)
 """Top-level packages beside factorasm/ that the library never imports."""
 
-ALIAS_EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("factorasm.data.synthetic", "factorasm.twins"):
-        "deprecated alias of the pre-issue-20 path (one release): its module __getattr__ "
-        "(factorasm._moved.forward) imports factorasm.twins only when a name is read, never on "
-        "`import factorasm.data`, so data (rank 2) does not load the twins (rank 3)",
-    ("factorasm.data.dataset", "factorasm.data.format.dataset"):
-        "deprecated alias of the pre-issue-20 path (one release), forwarding lazily through factorasm._moved",
-    ("factorasm.experiments.pipeline", "factorasm.pipelines.pipeline"):
-        "deprecated alias of the pre-issue-20 path (one release), forwarding lazily through factorasm._moved",
-    ("factorasm.experiments.metrics", "factorasm.evaluation.metrics"):
-        "deprecated alias of the pre-issue-20 path (one release), forwarding lazily through factorasm._moved",
-}
-"""The only edges exempt from the layering: the deprecated alias modules, each with why.
-
-An alias's forward("old", "new") is read as an import of "new" (it is one, lazily), so the scan
-sees these edges; only the data.synthetic one points upward, the others are listed so that the
-aliases are the named, complete set of exceptions."""
+ALIAS_EXCEPTIONS: dict[tuple[str, str], str] = {}
+"""Edges exempt from the layering, each with why: none. The deprecated module paths of the old
+layout (factorasm._moved.MOVED) are strings a meta-path finder resolves, not imports, and no
+module of the package imports an old path (tested below)."""
 
 
 # ---------------------------------------------------------------- the scanner
@@ -139,10 +126,6 @@ class _Imports(ast.NodeVisitor):
         name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else None
         if name in ("import_module", "__import__") and node.args:
             target = _literal_prefix(node.args[0])
-            if target:
-                self.found.append((target, ()))
-        elif name == "forward" and len(node.args) == 2:      # factorasm._moved.forward(old, new)
-            target = _literal_prefix(node.args[1])
             if target:
                 self.found.append((target, ()))
         self.generic_visit(node)
@@ -320,50 +303,57 @@ def test_factorasm_has_no_import_cycle_no_upward_import_and_no_benchmarks_import
                     + "\n  ".join(found), pytrace=False)
 
 
-def test_every_alias_exception_is_a_real_edge_of_an_alias_module(graph):
-    for module, target in ALIAS_EXCEPTIONS:
-        assert graph[module] == {"factorasm._moved", target}, module
+def test_no_module_of_the_package_imports_an_old_path(graph):
+    from factorasm._moved import MOVED
+
+    old = {(module, target) for module, targets in graph.items() for target in targets if target in MOVED}
+    assert not old, f"modules importing deprecated paths: {sorted(old)}"
 
 
 @pytest.fixture
 def fresh(monkeypatch):
-    """Import a module afresh (its once-only warning not yet given); the old one comes back after the test."""
-    def importer(name: str):
-        monkeypatch.delitem(sys.modules, name, raising=False)
-        parent, _, child = name.rpartition(".")
-        if parent in sys.modules:
-            monkeypatch.delattr(sys.modules[parent], child, raising=False)
-        return importlib.import_module(name)
-    return importer
+    """Forget an old path and its submodules (so their once-only warning is given again); what was
+    loaded comes back after the test."""
+    def forget(name: str) -> None:
+        for loaded in [n for n in sys.modules if n == name or n.startswith(name + ".")]:
+            monkeypatch.delitem(sys.modules, loaded)
+    return forget
 
 
-@pytest.mark.parametrize("old, name, new", [
-    ("factorasm.experiments.pipeline", "load", "factorasm.pipelines.pipeline"),
-    ("factorasm.data.synthetic", "TwinConfig", "factorasm.twins"),
-    ("factorasm.data.dataset", "load_dataset", "factorasm.data.format.dataset"),
-    ("factorasm.experiments.metrics", "accuracy", "factorasm.evaluation.metrics"),
-])
-def test_a_deprecated_alias_forwards_its_names_and_warns_once(old, name, new, fresh):
-    alias = fresh(old)
+def _moved_paths() -> list[tuple[str, str]]:
+    from factorasm._moved import MOVED
+
+    return sorted(MOVED.items())
+
+
+@pytest.mark.parametrize("old, new", _moved_paths())
+def test_an_old_module_path_is_its_new_module_and_warns_once(old, new, fresh):
+    fresh(old)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        first = getattr(alias, name)
-        second = getattr(alias, name)
-    assert first is second is getattr(importlib.import_module(new), name)
-    deprecations = [w for w in caught if issubclass(w.category, DeprecationWarning)]
-    assert len(deprecations) == 1 and old in str(deprecations[0].message) and new in str(deprecations[0].message)
+        first = importlib.import_module(old)
+        second = importlib.import_module(old)
+    assert first is second is importlib.import_module(new)
+    deprecations = [w for w in caught if issubclass(w.category, DeprecationWarning) and old in str(w.message)]
+    assert len(deprecations) == 1 and f"{old} moved to {new}" in str(deprecations[0].message)
 
 
-def test_from_imports_of_the_deprecated_aliases_work(fresh):
+def test_from_imports_of_old_paths_give_the_same_objects(fresh):
     fresh("factorasm.experiments.pipeline")
     fresh("factorasm.data.synthetic")
     with pytest.warns(DeprecationWarning, match="factorasm.experiments.pipeline"):
         from factorasm.experiments.pipeline import load  # the paths the old README and notebooks gave
     with pytest.warns(DeprecationWarning, match="factorasm.data.synthetic"):
-        from factorasm.data.synthetic import TwinConfig
+        from factorasm.data.synthetic.blocks.config import BlocksTwinConfig
     from factorasm.pipelines.pipeline import load as new_load
-    from factorasm.twins import TwinConfig as NewTwinConfig
-    assert load is new_load and TwinConfig is NewTwinConfig
+    from factorasm.twins.blocks.config import BlocksTwinConfig as NewConfig
+    assert load is new_load and BlocksTwinConfig is NewConfig
+    with pytest.warns(DeprecationWarning, match="factorasm.geometry.formats.ldraw.load_ldraw"):
+        from factorasm.geometry import load_ldraw
+    from factorasm.geometry.formats.ldraw import load_ldraw as moved
+    assert load_ldraw is moved
+    with pytest.raises(ModuleNotFoundError):  # the control: a path that never existed is not invented
+        importlib.import_module("factorasm.experiments.no_such_module")
 
 
 # ---------------------------------------------------------------- controls: the checks can fail

@@ -81,14 +81,12 @@ def main_job(tmp_path_factory):
     vocabulary, semi-Markov decoding, on the cached seed-0 twin of the default configuration, two
     local workers (results are identical across executors). About 40 s on two cores."""
     from factorasm.executors import make_executor
-    from factorasm.experiments.crossval import CrossvalPlan, run_crossval
-    from factorasm.twins import cached_twin
+    from factorasm.experiments.crossval_runs import crossval
 
     out = tmp_path_factory.mktemp("main_job") / "run"
-    plan = CrossvalPlan(MODEL.resolve(), cached_twin(0).resolve(), "pose_graph", plots=False)
     with make_executor("local", 2) as executor:
-        table = run_crossval(plan, out, executor)
-    return table, out
+        runs = crossval(MODEL, out=out, plots=False, executor=executor)  # the command's defaults but the folder
+    return csv_summary(out / "summary.csv"), out, runs.text()
 
 
 def test_markdown_tables_and_summaries_are_read_cell_by_cell():
@@ -99,17 +97,19 @@ def test_markdown_tables_and_summaries_are_read_cell_by_cell():
 
 
 def test_the_readme_main_job_table_is_what_the_main_job_gives(main_job):
-    table, out = main_job
+    table, out, _ = main_job
     assert readme_main_job_table() == table, "the README's main-job table differs from a fresh run of the main job"
     assert csv_summary(out / "summary.csv") == table
 
 
 def test_the_main_job_record_is_what_the_main_job_gives(main_job):
-    table, out = main_job
+    table, out, text = main_job
     assert csv_summary(MAIN_JOB_RECORD / "summary.csv") == table
     assert per_video(MAIN_JOB_RECORD / "per_video.csv") == per_video(out / "per_video.csv")
     printed = (MAIN_JOB_RECORD / "printed.txt").read_text()
     assert as_summary(markdown_tables(printed)[0]) == table
+    # what the command prints, to the character, but the first line (it names the twin's cache folder)
+    assert text.strip().splitlines()[1:] == printed.strip().splitlines()[1:]
 
 
 # ------------------------------------------------------------------ the 5-seed table

@@ -1,2 +1,3 @@
-"""Datasets: on-disk formats, loaders, readers of public annotation formats, and the synthetic
-twins (``factorasm.twins``) that write the format."""
+"""Datasets: the on-disk format with its validating loaders and writers (``format/``), readers of
+other formats (``readers/``), and sensing: ArUco markers and the marker-to-part fusion
+(``sensing/``). The synthetic twins that write the format are a layer above, ``factorasm.twins``."""

@@ -8,8 +8,8 @@
 - ``segmentation`` and ``segment_runs`` (``factorasm segment``);
 - ``simulate`` (``factorasm simulate``), ``dataset_reports`` (``check``, ``audit``, ``plot``,
   ``labels``), ``tour`` (``demo``), ``plots`` and ``blocks_plots`` (figures);
-- ``run_folders`` (the one rule for output folders: fresh, overwrite or resume) and ``text``
-  (counts with their nouns).
+- ``run_folders`` (the one rule for output folders: fresh, overwrite or resume; counts with
+  their nouns are :mod:`factorasm.text`).
 
 Benchmarks live beside the package, in ``benchmarks/``.
 """

@@ -122,6 +122,7 @@ def apply_saved_pipeline(pipeline: str | Path, data: str | Path, out: str | Path
     if open_end:
         fitted = fitted.with_open_end()
     dataset = load_dataset(data, model=fitted.model)
-    out = claim_folder(out if out is not None else default_apply_out(pipeline, data), overwrite)
+    out = claim_folder(out if out is not None else default_apply_out(pipeline, data), overwrite,
+                       inputs=[data, pipeline])
     metrics = apply_pipeline(fitted, dataset, out, videos, progress)
     return AppliedPipeline(out, metrics, len(videos or dataset.videos))

@@ -174,7 +174,7 @@ def _write_rows(path: Path, knobs: Sequence[str], rows: Sequence[Mapping[str, st
     """Write atomically: a crash leaves the previous table, never half of one."""
     staging = path.with_suffix(".csv.tmp")
     with staging.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, [*knobs, "seed", *COLUMNS])
+        writer = csv.DictWriter(handle, [*knobs, "seed", *COLUMNS], lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
     os.replace(staging, path)

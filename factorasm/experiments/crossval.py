@@ -185,7 +185,7 @@ def _claim(out: Path, config: dict[str, object], resume: bool) -> None:
         if not same:
             changed = sorted(k for k in config if k != "versions" and earlier.get(k) != config[k])
             raise CrossvalError(f"{out} holds a run with another configuration (differs in: {', '.join(changed)}); "
-                                f"choose another --out")
+                                f"pass --overwrite to replace it, or choose another --out")
     (out / "folds").mkdir(parents=True, exist_ok=True)
     atomic_write(path, json.dumps(config, indent=1, default=str))
 

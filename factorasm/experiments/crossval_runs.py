@@ -95,7 +95,7 @@ def crossval(model: str | Path, data: str | Path | None = None, out: str | Path 
         raise FactorasmError("--knob sets the synthetic twin's difficulty; it cannot apply to --data")
     config = twin_config("ikea-chair", knobs) if data is None else None
     out = Path(out) if out is not None else default_out(data, seeds, cell_name(factor, settings, ablation))
-    claim_folder(out, overwrite, resume)
+    claim_folder(out, overwrite, resume, inputs=[data] if data is not None else ())
     held = sorted(set(_seed_list(seeds)) & set(CALIBRATION_SEEDS))
     if data is None and held:
         progress(f"note: seeds {held} are the twin's calibration seeds; figures on them are not held out")

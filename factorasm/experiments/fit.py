@@ -47,9 +47,9 @@ def fit_and_save(model: str | Path, data: str | Path, out: str | Path, factor: s
     model = resolve_model_path(model)
     factor = chosen_factor(model, factor)
     dataset = load_dataset(data, model=model)
-    claim_folder(out, overwrite, absent=True)
+    claim_folder(out, overwrite, absent=True, inputs=[data], replace_later=True)  # replaced once the fit is saved
     pipeline = fit(dataset, model.read_text(), factor, settings, executor, progress)
-    save(pipeline, out)
+    save(pipeline, out, overwrite=overwrite)
     return pipeline
 
 
@@ -112,7 +112,7 @@ def decode_held_out(model: str | Path, video: str, data: str | Path | None = Non
     dataset = load_dataset(data, model=model)
     (chosen,) = select_videos(dataset, [video])
     if out is not None:
-        out = claim_folder(out, overwrite)
+        out = claim_folder(out, overwrite, inputs=[data])
     others = dataclasses.replace(dataset, videos=[v for v in dataset.videos if v.name != video])
     pipeline = fit(others, model.read_text(), factor, settings, executor, progress)
     times, predicted = predict(pipeline, dataset, chosen)

@@ -94,7 +94,8 @@ def segment_crossval(dataset: ScoredDataset, out: str | Path | None = None, sett
     :func:`run_name`), claimed once the methods are checked; the folds run on ``executor``
     (entered by the caller; default this process)."""
     methods = check_methods(methods)
-    out = claim_folder(out if out is not None else DEFAULT_RUNS / "segment" / run_name(dataset), overwrite, resume)
+    out = claim_folder(out if out is not None else DEFAULT_RUNS / "segment" / run_name(dataset), overwrite, resume,
+                       inputs=[dataset.source])
     progress(f"{counted(len(dataset.videos), 'video')}, {counted(len(dataset.labels), 'class')}, background: "
              f"{'none' if dataset.background is None else dataset.labels[dataset.background]}")
     rows = cross_validate(dataset, out, settings, folds, methods, executor, resume, plots, progress)
@@ -108,12 +109,12 @@ def fit_and_save_segmenter(dataset: ScoredDataset, save: str | Path, settings: S
     labelled = [v for v in dataset.videos if v.labelled]
     if not labelled:
         raise FactorasmError(f"{dataset.source}: no video has labels (groundTruth/VIDEO.txt); nothing to fit on")
-    claim_folder(save, overwrite, option="--save", absent=True)
+    claim_folder(save, overwrite, option="--save", absent=True, inputs=[dataset.source], replace_later=True)
     if len(labelled) < len(dataset.videos):
         progress(f"left out {counted(len(dataset.videos) - len(labelled), 'unlabelled video')}")
     segmenter = fit_segmenter(labelled, dataset.labels, dataset.background, settings, progress)
     segmenter = dataclasses.replace(segmenter, classifier=dataset.classifier, data=str(Path(dataset.source).resolve()))
-    save_segmenter(segmenter, save)
+    save_segmenter(segmenter, save, overwrite=overwrite)
     return segmenter
 
 
@@ -123,6 +124,6 @@ def apply_saved_segmenter(pipeline: str | Path, dataset: ScoredDataset, out: str
     folder ``pipeline``, into ``out`` (default ``runs/segment/PIPELINE-NAME``; fresh, or ``overwrite``)."""
     segmenter = load_segmenter(pipeline)
     default = DEFAULT_RUNS / "segment" / f"{Path(pipeline).resolve().name}-{run_name(dataset)}"
-    out = claim_folder(out if out is not None else default, overwrite)
+    out = claim_folder(out if out is not None else default, overwrite, inputs=[pipeline, dataset.source])
     rows = apply_segmenter(segmenter, dataset, out, progress)
     return SegmentRun(out, rows, ("apply.json", *(("summary.csv", "per_video.csv") if rows else ())))

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from factorasm.data.readers.scores import ScoredDataset, ScoredVideo
 from factorasm.errors import FactorasmError
+from factorasm.pipelines.grid import grid_edge_warning
 from factorasm.pipelines.baselines import argmax_labels, fit_counted_hmm, hmmlearn_model
 from factorasm.executors import Executor
 from factorasm.evaluation.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
@@ -171,9 +172,25 @@ def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterS
         where = f"the {kept} others are kept in {out / 'folds'}; rerun with --resume" if kept else "none finished"
         raise SegmentRunError(f"{len(failures)} of {len(plan)} folds failed ({where}); fold {fold}: "
                               f"{type(error).__name__}: {error}") from error
+    _warn_at_grid_edge(out, len(plan), settings, progress)
     predicted = _read_predictions(out, plan, dataset, methods)
     rows = write_results(out, dataset, predicted, plots, progress)
     return rows
+
+
+def _warn_at_grid_edge(out: Path, folds: int, settings: SegmenterSettings, progress: Progress) -> None:
+    """The one grid-edge check (:func:`~factorasm.pipelines.grid.grid_edge_warning`) over the
+    semi-Markov segmenter's chosen ``w_frame`` of every fold (none when it learned the weight)."""
+    if settings.learn_w_obs:
+        return
+    chosen = []
+    for fold in range(folds):
+        fitted = json.loads(_fold_path(out, fold).with_suffix(".json").read_text())["fitted"]
+        if "w_frame" in fitted.get("semi-markov", {}):
+            chosen.append(float(fitted["semi-markov"]["w_frame"]))
+    warning = grid_edge_warning(chosen, settings.w_frame_grid, "w_frame") if chosen else None
+    if warning is not None:
+        progress(f"warning: {warning}")
 
 
 def apply_segmenter(segmenter: Segmenter, dataset: ScoredDataset, out: str | Path,
@@ -278,10 +295,13 @@ def _start_folder(out: Path, config: dict[str, object], resume: bool) -> None:
         except json.JSONDecodeError as error:
             raise SegmentRunError(f"{config_path}, line {error.lineno}: not JSON ({error.msg}); it cannot be "
                                   f"resumed") from None
+        if isinstance(before.get("settings"), dict):  # a run recorded before a setting was renamed
+            before["settings"] = json.loads(json.dumps(dataclasses.asdict(SegmenterSettings.from_saved(before["settings"]))))
         changed = [k for k in now if k != "versions" and before.get(k) != now[k]]
         if changed:
-            raise SegmentRunError(f"{config_path}: the run there differs in {', '.join(changed)} (the digests: "
-                                  f"a video's scores or labels); resume only the same run on the same data")
+            why = " (the digests: a video's scores or labels)" if "digests" in changed else ""
+            raise SegmentRunError(f"{config_path}: the run there differs in {', '.join(changed)}{why}; resume only "
+                                  f"the same run on the same data")
         return
     (out / "folds").mkdir(parents=True, exist_ok=True)
     atomic_write(config_path, json.dumps(config, indent=1))

@@ -4,7 +4,8 @@
 a fresh folder, or ``overwrite`` (only a folder that holds factorasm output, e.g. a dataset's
 ``dataset.json``), or, for the DUPLO blocks twin only, ``resume``: finish a twin of the same seed
 and knobs whose generation stopped (the blocks simulator writes each video as it finishes and
-refuses a folder holding another seed's or knobs' twin). The chair twin is written at once, so
+refuses a folder holding another seed's or knobs' twin); ``resume`` into a folder that holds no
+blocks twin (a chair twin, one's own recordings) is refused before anything is written. The chair twin is written at once, so
 it has no ``resume``.
 """
 
@@ -16,13 +17,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from factorasm.errors import FactorasmError
-from factorasm.experiments.run_folders import claim_folder
+from factorasm.experiments.run_folders import OutputFolderError, claim_folder
 from factorasm.text import counted
 from factorasm.twins import simulate_ikea_chair
 from factorasm.twins.blocks.config import BlocksTwinConfig
 from factorasm.twins.blocks.twin import simulate_duplo_blocks
 from factorasm.twins.chair.config import TwinConfig
 
+BLOCKS_RECORD = Path("truth") / "config.json"
+"""What an unfinished blocks twin holds (its seed and knobs, written before its first video)."""
 TWINS = ("ikea-chair", "duplo-blocks")
 """The twins :func:`simulate_twin` writes, by the names the command line uses."""
 
@@ -71,6 +74,10 @@ def simulate_twin(twin: str, out: str | Path, seed: int = 0, knobs: Mapping[str,
         raise FactorasmError(f"--workers must be >= 1, got {workers}")
     config = twin_config(twin, knobs, small)
     claim_folder(out, overwrite, resume if twin == "duplo-blocks" else None)
+    if resume and any(Path(out).iterdir()) and not (Path(out) / BLOCKS_RECORD).is_file():
+        raise OutputFolderError(f"{out} holds no blocks twin to finish (no {BLOCKS_RECORD}); --resume finishes only "
+                                f"the duplo-blocks twin whose generation stopped: pass --overwrite to replace the "
+                                f"folder's factorasm output, or choose another --out")
     if isinstance(config, TwinConfig):
         root = simulate_ikea_chair(out, seed, config)
         return SimulatedTwin(twin, root, seed, 2 * config.participants)

@@ -44,6 +44,7 @@ from factorasm.executors import Executor
 from factorasm.factors.base import Factor
 from factorasm.pipelines.files import PipelineError
 from factorasm.pipelines.protocol import VideoData
+from factorasm.text import counted
 
 Progress = Callable[[str], None]
 
@@ -139,7 +140,7 @@ def prepare_videos(dataset: Dataset, factor: Factor, candidates: StateVocabulary
         if isinstance(result, BaseException):
             raise PreparationError(f"preparing video {names[index]} failed: {result!r}") from result
         videos[index] = result
-        progress(f"prepared {len(videos)}/{len(names)} videos ({names[index]}: {len(result.times)} frames)")
+        progress(f"prepared {len(videos)}/{counted(len(names), 'video')} ({names[index]}: {counted(len(result.times), 'frame')})")
     return [videos[k] for k in range(len(names))]
 
 

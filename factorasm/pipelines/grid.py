@@ -6,7 +6,8 @@ assembly pipeline's segment-level ``w_obs`` from :attr:`FoldSettings.w_obs_grid
 :attr:`SegmenterSettings.w_frame_grid <factorasm.pipelines.segmenter.SegmenterSettings>`). A
 choice at the smallest or the largest value may mean the best weight lies beyond the grid.
 :func:`grid_edge_warning` says so once for a whole run, counting folds (one chosen value per
-fold), whether the run has one fold (``fit``) or many (cross-validation).
+fold), whether the run has one fold (``fit``) or many (``crossval``; ``segment``'s
+cross-validation over each fold's ``w_frame``).
 """
 
 from __future__ import annotations

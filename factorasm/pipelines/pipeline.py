@@ -130,7 +130,7 @@ def fit(dataset: Dataset, model_text: str, factor_name: str, settings: FoldSetti
     dataset = dataclasses.replace(dataset, videos=labelled)
     factor = _factor(model, factor_name, "the model file")
     candidates = candidate_states(dataset, settings.vocabulary)
-    progress(f"fitting {factor.name} on {len(dataset.videos)} videos over {len(candidates)} candidate states")
+    progress(f"fitting {factor.name} on {counted(len(dataset.videos), 'video')} over {counted(len(candidates), 'candidate state')}")
     videos = prepare_videos(dataset, factor, candidates, executor or Executor(), progress)
     allowed = single_step_moves(candidates) if settings.vocabulary == "open" else None
     fold = fit_fold(videos, factor, len(candidates), settings, allowed)

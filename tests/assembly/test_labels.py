@@ -150,6 +150,8 @@ def test_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "labels.csv"
     write_labels(path, rows)
     assert path.read_text().splitlines()[0] == HEADER
+    written = path.read_bytes()  # lines end with \n alone, as every table factorasm writes
+    assert b"\r" not in written and written.count(b"\n") == len(rows) + 1
     back = read_labels(path)
     assert unnumbered(back) == rows
     assert [row.line for row in back] == [2, 3, 4]

@@ -93,6 +93,8 @@ def test_a_run_writes_the_papers_table_and_every_video(twin, tmp_path):
     states = rows(tmp_path / "run" / "predictions" / "states.csv")
     assert states[0] == ["state", "name", "num_joints", "num_components", "joints"]
     assert len({s[1] for s in states[1:]}) == len(states) - 1  # names are unique
+    tables = list((tmp_path / "run").rglob("*.csv"))  # summary, per_video, states, actions, frames, labels
+    assert len(tables) > 8 and not [t for t in tables if b"\r" in t.read_bytes()]  # \n line ends only
     assert len(states) - 1 == len(json.loads((tmp_path / "run" / "candidates.json").read_text())["states"])
     assert rows(tmp_path / "run" / "predictions" / "actions.csv")[0] == ["action", "kind", "added", "removed"]
     config = json.loads((tmp_path / "run" / "config.json").read_text())

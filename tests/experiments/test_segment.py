@@ -232,6 +232,11 @@ def test_cross_validation_writes_every_method_and_resumes(tmp_path):
         cross_validate(dataset, out, FAST, folds=3)
     again = cross_validate(dataset, out, FAST, folds=3, resume=True, plots=False)
     assert again == rows
+    config = json.loads((out / "config.json").read_text())  # a run recorded before w_obs_grid was renamed
+    config["settings"]["w_obs_grid"] = config["settings"].pop("w_frame_grid")
+    (out / "config.json").write_text(json.dumps(config))
+    (out / "folds" / "fold_001.json").unlink()
+    assert cross_validate(dataset, out, FAST, folds=3, resume=True, plots=False) == rows
     with pytest.raises(SegmentRunError, match="differs in settings"):
         cross_validate(dataset, out, dataclasses.replace(FAST, downsample=2), folds=3, resume=True)
     relabelled = dataclasses.replace(dataset, videos=(*dataset.videos[:5], dataclasses.replace(
@@ -242,6 +247,18 @@ def test_cross_validation_writes_every_method_and_resumes(tmp_path):
                                                       *dataset.videos[1:]))
     with pytest.raises(SegmentRunError, match="no labels for v00"):
         cross_validate(unlabelled, tmp_path / "other", FAST)
+
+
+def test_a_weight_at_the_edge_of_its_grid_is_reported_once_counting_folds(tmp_path):
+    messages = []
+    cross_validate(simulated_dataset(6), tmp_path / "edge", dataclasses.replace(FAST, w_frame_grid=(50.0, 100.0)),
+                   folds=3, methods=["semi-markov"], plots=False, progress=messages.append)
+    (warning,) = [m for m in messages if m.startswith("warning: w_frame chose")]
+    assert " of 3 folds;" in warning and warning.endswith("(w_frame_grid, --w-frame-grid)")
+    messages.clear()  # the control: an interior choice says nothing
+    cross_validate(simulated_dataset(6), tmp_path / "inside", dataclasses.replace(FAST, w_frame_grid=(1e-4, 0.3, 100.0)),
+                   folds=3, methods=["semi-markov"], plots=False, progress=messages.append)
+    assert not [m for m in messages if m.startswith("warning:")]
 
 
 def test_the_observation_weight_can_be_learned_by_the_cll_instead_of_the_grid():

@@ -45,8 +45,15 @@ def test_the_blocks_twin_claims_its_folder_before_the_simulator_runs_and_may_res
     with pytest.raises(OutputFolderError, match="pass --overwrite to replace it, --resume to finish the run there"):
         simulate_twin("duplo-blocks", chair, small=True)  # the data loss, the other way round
     assert calls == [] and (chair / "p01_efficient").is_dir()
-    done = simulate_twin("duplo-blocks", chair, seed=3, small=True, workers=1, resume=True)
-    assert calls == [(chair, 3, 1)] and done.videos == 4 and done.line().startswith("wrote 4 videos of the duplo-blocks")
+    with pytest.raises(OutputFolderError, match=r"holds no blocks twin to finish \(no truth/config.json\)"):
+        simulate_twin("duplo-blocks", chair, seed=3, small=True, workers=1, resume=True)  # nor through --resume
+    assert calls == [] and (chair / "dataset.json").is_file()
+    stopped = tmp_path / "stopped"  # a blocks twin whose generation stopped: it resumes
+    (stopped / "truth").mkdir(parents=True)
+    (stopped / "truth" / "config.json").write_text('{"seed": 3}')
+    (stopped / "dataset.json").write_text('{"format": "factorasm-dataset/1"}')
+    done = simulate_twin("duplo-blocks", stopped, seed=3, small=True, workers=1, resume=True)
+    assert calls == [(stopped, 3, 1)] and done.videos == 4 and done.line().startswith("wrote 4 videos of the duplo-blocks")
     with pytest.raises(FactorasmError, match="--workers must be >= 1, got 0"):
         simulate_twin("duplo-blocks", tmp_path / "b", workers=0)
     with pytest.raises(FactorasmError, match="no twin 'lego'; twins: ikea-chair, duplo-blocks"):

@@ -131,8 +131,8 @@ def _claim(root: Path, seed: int, config: BlocksTwinConfig) -> None:
         if found != wanted:
             changed = sorted(k for k in wanted["knobs"] if found.get("knobs", {}).get(k) != wanted["knobs"][k])
             raise FactorasmError(f"{root} holds a twin of another configuration (seed {found.get('seed')} against "
-                                 f"{seed}; knobs that differ: {', '.join(changed) or 'none'}); choose another --out "
-                                 f"or remove the folder")
+                                 f"{seed}; knobs that differ: {', '.join(changed) or 'none'}); pass --overwrite to "
+                                 f"replace it, or choose another --out")
     else:
         path.write_text(json.dumps(wanted, indent=1))
 
