@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from collections import Counter
 from pathlib import Path
 
 from factorasm.cli import options
@@ -39,21 +37,11 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _states(args: argparse.Namespace) -> int:
-    from factorasm.assembly import load_model, reachable_states
+    from factorasm.experiments.tour import reachable_summary
 
-    model = load_model(args.model)
-    start = time.perf_counter()
-    states = list(reachable_states(model, max_states=args.max_states, max_actions=args.max_actions))
-    elapsed = time.perf_counter() - start
-    result = {
-        "model": model.name,
-        "states": len(states),
-        "by_joint_count": {str(k): v for k, v in sorted(Counter(len(s) for s in states).items())},
-        "seconds": round(elapsed, 3),
-        "bounded_by": {"max_states": args.max_states, "max_actions": args.max_actions},
-    }
+    result = reachable_summary(args.model, args.max_states, args.max_actions)
     print(json.dumps(result, indent=1) if args.json else
-          f"{counted(result['states'], 'state')} ({elapsed:.1f} s); by joints {result['by_joint_count']}")
+          f"{counted(result['states'], 'state')} ({result['seconds']:.1f} s); by joints {result['by_joint_count']}")
     return 0
 
 

@@ -4,6 +4,8 @@
 edge per action, each recovered as a state difference ``s_k - s_{k-1}``), relabels the two
 identical beams (another labelled state, equivalent up to symmetry), and counts the states
 reachable from the empty state and the sub-assemblies of the finished chair, up to symmetry.
+:func:`reachable_summary` is ``factorasm states``: the reachable states of any model, counted by
+number of joints.
 """
 
 from __future__ import annotations
@@ -61,3 +63,18 @@ def _subsets(state: AssemblyState) -> Iterator[list[Joint]]:
     joints = sorted(state.joints)
     for mask in range(1 << len(joints)):
         yield [j for i, j in enumerate(joints) if mask >> i & 1]
+
+
+def reachable_summary(model: str | Path, max_states: int | None = None,
+                      max_actions: int | None = None) -> dict[str, object]:
+    """The states reachable from the empty state of ``model`` (a path or a shipped model's name),
+    up to symmetry, bounded by ``max_states`` and ``max_actions``
+    (:func:`~factorasm.assembly.reachable_states`): ``{"model", "states", "by_joint_count"
+    ({"k": states with k joints}), "seconds" (the enumeration's wall time), "bounded_by"}``."""
+    chosen = load_model(model)
+    start = time.perf_counter()
+    states = list(reachable_states(chosen, max_states=max_states, max_actions=max_actions))
+    return {"model": chosen.name, "states": len(states),
+            "by_joint_count": {str(k): v for k, v in sorted(Counter(len(s) for s in states).items())},
+            "seconds": round(time.perf_counter() - start, 3),
+            "bounded_by": {"max_states": max_states, "max_actions": max_actions}}
