@@ -119,7 +119,7 @@ def dataset_model(reader: ManifestReader, root: Path, named: str,
     if given is None:
         return manifest_model, manifest_path
     if isinstance(given, AssemblyModel):  # a loaded model (a pipeline's): named by where it was read from
-        model, given_path, given_name = given, manifest_path, given.source or f"model {given.name!r} given in memory"
+        model, given_path, given_name = given, manifest_path, (f"model {given.name!r} of {given.source}" if given.source else f"model {given.name!r} given in memory")
     else:
         given_path = resolve_model_path(given)
         model, given_name = load_model(given_path), given_path
