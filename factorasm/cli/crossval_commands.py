@@ -32,6 +32,9 @@ def _add_crossval(commands: argparse._SubParsersAction) -> None:
     options.folder_rule_options(crossval, resume=True)
     options.factor_option(crossval)
     options.folds_option(crossval)
+    crossval.add_argument("--fold-seed", type=int, default=None, metavar="N",
+                          help="deal the k folds' videos from a permutation drawn by N instead of round-robin "
+                               "(with --folds k)")
     options.fold_options(crossval)
     crossval.add_argument("--ablation", action="store_true",
                           help="run every factor of the model file with and without the sequence model")
@@ -79,8 +82,8 @@ def _crossval(args: argparse.Namespace) -> int:
 
     settings, knobs = options.fold_settings(args), options.knobs(args.knob)
     with make_executor(args.executor, args.workers, args.scheduler) as executor:
-        runs = crossval(args.model, args.data, args.out, factor=args.factor, folds=str(args.folds), settings=settings,
-                        seeds=args.seeds or args.seed, knobs=knobs, ablation=args.ablation,
+        runs = crossval(args.model, args.data, args.out, factor=args.factor, folds=str(args.folds),
+                        fold_seed=args.fold_seed, settings=settings, seeds=args.seeds or args.seed, knobs=knobs, ablation=args.ablation,
                         open_vocabulary=args.open, cache=args.cache, plots=not args.no_plots,
                         overwrite=args.overwrite, resume=args.resume, executor=executor, progress=options.progress)
     print(runs.text())

@@ -67,7 +67,8 @@ class CrossvalError(FactorasmError):
 class CrossvalPlan:
     """What a run does: the model file (its factor tables define the factors; its parts must be
     the dataset's), the dataset folder, the factor (by its model-file name), the folds
-    (``"loo"`` or a number k of interleaved folds), the fold settings, and whether to plot."""
+    (``"loo"`` or a number k of interleaved folds), the fold settings, whether to plot, and
+    the seed that draws the k folds (``None``: round-robin; :func:`fold_groups`)."""
 
     model: Path
     data: Path
@@ -75,6 +76,7 @@ class CrossvalPlan:
     folds: str = "loo"
     settings: FoldSettings = field(default_factory=FoldSettings)
     plots: bool = True
+    fold_seed: int | None = None
 
 
 def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume: bool = False,
@@ -87,7 +89,7 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
     out = Path(out)
     dataset = cached_dataset(plan.data, plan.model)
     factor = _factor(plan.model, dataset, plan.factor_name)
-    groups = fold_groups([v.name for v in dataset.videos], plan.folds)
+    groups = fold_groups([v.name for v in dataset.videos], plan.folds, plan.fold_seed)
     _claim(out, _config(plan, dataset, factor, groups), resume)
     pending = [k for k in range(len(groups)) if not (out / "folds" / f"fold_{k:02d}.json").exists()]
     progress(f"{out}: {counted(len(groups), 'fold')}, {len(pending)} to run")
@@ -122,10 +124,14 @@ def prepare_corpus(plan: CrossvalPlan, executor: Executor, progress: Progress = 
     return _prepare(dataset, plan, factor, candidates, executor, progress)
 
 
-def fold_groups(videos: Sequence[str], folds: str) -> list[list[str]]:
+def fold_groups(videos: Sequence[str], folds: str, seed: int | None = None) -> list[list[str]]:
     """Test videos of each fold: ``"loo"``, one per video; ``"k"`` (a number), video ``i`` in
-    fold ``i mod k``."""
+    fold ``i mod k``, or with a ``seed``, the videos of a seeded permutation dealt round-robin
+    (so fold membership says nothing about a video's name or position; each fold in the
+    original order)."""
     if folds == "loo":
+        if seed is not None:
+            raise CrossvalError("--fold-seed draws k folds; leave-one-video-out ('loo') has nothing to draw")
         return [[v] for v in videos]
     try:
         k = int(folds)
@@ -133,7 +139,10 @@ def fold_groups(videos: Sequence[str], folds: str) -> list[list[str]]:
         raise CrossvalError(f"--folds must be 'loo' or a number of folds, got {folds!r}") from None
     if not 2 <= k <= len(videos):
         raise CrossvalError(f"--folds {k}: need 2 <= k <= {len(videos)} (the number of videos)")
-    return [list(videos[f::k]) for f in range(k)]
+    if seed is None:
+        return [list(videos[f::k]) for f in range(k)]
+    order = np.random.default_rng([seed, 1 << 22]).permutation(len(videos))
+    return [[videos[i] for i in sorted(order[f::k])] for f in range(k)]
 
 
 def chosen_factor(model: str | Path, factor: str | None = None) -> str:

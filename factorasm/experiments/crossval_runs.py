@@ -73,7 +73,8 @@ class CrossvalRuns:
 
 
 def crossval(model: str | Path, data: str | Path | None = None, out: str | Path | None = None, *,
-             factor: str | None = None, folds: str = "loo", settings: FoldSettings | None = None,
+             factor: str | None = None, folds: str = "loo", fold_seed: int | None = None,
+             settings: FoldSettings | None = None,
              seeds: int | Sequence[int] = 0, knobs: Mapping[str, str] | None = None, ablation: bool = False,
              open_vocabulary: bool = False, cache: str | Path | None = None, plots: bool = True,
              overwrite: bool = False, resume: bool = False, executor: Executor | None = None,
@@ -81,7 +82,7 @@ def crossval(model: str | Path, data: str | Path | None = None, out: str | Path 
     """Cross-validate ``factor`` of the model file ``model`` (a path or a shipped model's name;
     default its first factor) as the module docstring says, the folds on ``executor`` (entered
     by the caller; default this process). ``folds``: ``"loo"`` or a number k of round-robin
-    folds; ``knobs`` set the twin's difficulty (twins only); ``ablation`` runs every factor of
+    folds (``fold_seed``: dealt from a seeded permutation instead); ``knobs`` set the twin's difficulty (twins only); ``ablation`` runs every factor of
     the model file with and without the sequence model (``open_vocabulary``: over both
     vocabularies). Returns what ran; its :meth:`CrossvalRuns.text` is what the command prints."""
     model = resolve_model_path(model).resolve()
@@ -103,7 +104,7 @@ def crossval(model: str | Path, data: str | Path | None = None, out: str | Path 
     start = time.perf_counter()
     for seed in _seed_list(seeds):
         dataset = cached_twin(seed, config, cache, progress) if data is None else data
-        plan = CrossvalPlan(model, Path(dataset).resolve(), factor, folds, settings, plots)
+        plan = CrossvalPlan(model, Path(dataset).resolve(), factor, folds, settings, plots, fold_seed)
         _run_one(plan, out / f"seed_{seed}" if over_seeds else out, seed, runs.cells, executor, ablation,
                  open_vocabulary, resume, progress)
     progress(f"finished in {time.perf_counter() - start:.1f} s; results in {out}")

@@ -22,6 +22,7 @@ from factorasm.experiments.blocks_plots import plot_blocks_video
 from factorasm.experiments.plots import plot_video
 from factorasm.text import counted
 from factorasm.twins.common.audit import audit_dataset
+from factorasm.twins.blocks.snap_audit import audit_snap_timing
 from factorasm.twins.common.imu_audit import audit_imu_boundaries
 
 
@@ -104,7 +105,9 @@ def audit_folder(data: str | Path, tol_m: float = 0.03, tol_deg: float = 10.0) -
     """What the dataset folder ``data`` gives away about its labels: the marker geometry's
     audit (:func:`~factorasm.twins.common.audit.audit_dataset`, joints within ``tol_m`` and
     ``tol_deg``) where it has detections, the IMU jolts' (keys ``imu_...``,
-    :func:`~factorasm.twins.common.imu_audit.audit_imu_boundaries`) where it has IMUs."""
+    :func:`~factorasm.twins.common.imu_audit.audit_imu_boundaries`) where it has IMUs, and on a
+    blocks twin (IMUs and a ``truth/`` folder) the true snaps against the labels (keys
+    ``twin_snap_...``, :func:`~factorasm.twins.blocks.snap_audit.audit_snap_timing`)."""
     dataset = load_dataset(data)
     has_markers = any(len(t.timestamp) for v in dataset.videos for t in v.markers.values())
     has_imus = any(v.imus for v in dataset.videos)
@@ -115,6 +118,8 @@ def audit_folder(data: str | Path, tol_m: float = 0.03, tol_deg: float = 10.0) -
         result |= audit_dataset(dataset, tol_m, tol_deg).as_dict()
     if has_imus:
         result |= {f"imu_{k}": v for k, v in audit_imu_boundaries(dataset).items()}
+    if has_imus and (Path(data) / "truth").is_dir():  # a blocks twin: its snaps against its labels
+        result |= {f"twin_snap_{k}": v for k, v in audit_snap_timing(data, dataset).items()}
     return result
 
 

@@ -93,7 +93,7 @@ def _ray_cast(triangles: np.ndarray, origin: np.ndarray, directions: np.ndarray)
     return nearest
 
 
-LDRAW_PITCH = 0.016  # 40 LDU; the part model's (and so the renderer's) pitch is STUD_PITCH = 15.9 mm
+LDRAW_PITCH = 0.016  # 40 LDU: the twin's (and so the renderer's) STUD_PITCH; the part model's is 15.9 mm
 
 
 def _window_rays(camera: RGBDCamera, centre: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -111,14 +111,10 @@ def _window_rays(camera: RGBDCamera, centre: np.ndarray, half: int) -> tuple[np.
 @pytest.mark.parametrize(("part", "kind"), [("3437", "brick_2x2"), ("3011", "brick_2x4")])
 def test_depth_of_a_brick_matches_ldraw_ray_cast(renderer: SceneRenderer, camera: RGBDCamera, part: str,
                                                  kind: str) -> None:
-    """Silhouette and depth against the LDraw part ray-cast through the same distorted pixels.
-
-    LDraw's bricks are 0.6 % larger in plan than the part model (16.0 against 15.9 mm per stud).
-    Along the studs' 0.55-pixel-wide rims that shifts a few per cent of the pixels between rim and
-    hole (4.4 mm apart), so the brief's 97 % within 1 mm is asserted against LDraw scaled in plan
-    by 15.9 / 16 (everything else, radii, heights, 16-gons, left as published), and the published
-    geometry itself must agree for 93 %.
-    """
+    """Silhouette and depth against the LDraw part ray-cast through the same distorted pixels:
+    the twin draws LDraw's bricks at LDraw's own pitch (16.0 mm, not the part model's 15.9), so
+    97 % of the pixels agree within 1 mm with the published geometry; scaled in plan to the part
+    model's pitch (the control) they agree less, the studs' rims shifting against their holes."""
     geometry = _brick(part)
     low, high = geometry.bounds
     assert (high - low)[0] >= (high - low)[1]  # LDraw's long axis is x, as the model's: no quarter turn
@@ -127,7 +123,8 @@ def test_depth_of_a_brick_matches_ldraw_ray_cast(renderer: SceneRenderer, camera
     u, v, directions = _window_rays(camera, _project(camera, pose[:3, 3][None])[0], 40)
     rendered = frame.instance[v, u] == 7
     assert frame.visible_pixels(7) == rendered.sum()  # the window holds the whole brick
-    for plan_scale, required in ((STUD_PITCH / LDRAW_PITCH, 0.97), (1.0, 0.93)):
+    agreement = {}
+    for plan_scale in (1.0, 0.0159 / LDRAW_PITCH):
         local = (geometry.triangles - _bottom_centre(geometry)) * [plan_scale, plan_scale, 1.0]  # bottom at z = 0
         world = local @ pose[:3, :3].T + pose[:3, 3]
         depth = _ray_cast(world, camera.T_world_camera[:3, 3], directions).reshape(u.shape)  # t is camera z
@@ -135,7 +132,9 @@ def test_depth_of_a_brick_matches_ldraw_ray_cast(renderer: SceneRenderer, camera
         iou = (ldraw & rendered).sum() / (ldraw | rendered).sum()
         both = ldraw & rendered
         agree = np.mean(np.abs(frame.depth_m[v, u][both] - depth[both]) < 1e-3)
-        assert iou > 0.95 and agree > required, f"plan x{plan_scale:.4f}: IoU {iou:.3f}, {agree:.3f} within 1 mm"
+        assert iou > 0.95, f"plan x{plan_scale:.4f}: IoU {iou:.3f}"
+        agreement[plan_scale] = agree
+    assert STUD_PITCH == LDRAW_PITCH and agreement[1.0] > 0.97 and agreement[1.0] > max(agreement.values()) - 1e-12
 
 
 @pytest.mark.shared
@@ -157,10 +156,14 @@ def test_stud_constants_match_ldraw_stud7() -> None:
 
 
 @pytest.mark.parametrize("kind", sorted(BRICK_STUDS))
-def test_stud_grid_is_the_part_models(kind: str) -> None:
+def test_stud_grid_is_the_part_models_at_ldraws_pitch(kind: str) -> None:
+    """The twin's studs are the part model's grid, stretched in plan from its 15.9 mm pitch to
+    LDraw's 16.0 mm (the model error a factor faces); the heights agree."""
     part_type = load_model(ROOT / "models" / "duplo_blocks.toml").part_types[kind]
     model = np.array(sorted(tuple(c.pose[:3, 3]) for c in part_type.contacts if c.kind == "stud"))
-    np.testing.assert_allclose(np.array(sorted(map(tuple, stud_positions(kind)))), model, atol=1e-12)
+    twin = np.array(sorted(map(tuple, stud_positions(kind))))
+    np.testing.assert_allclose(twin, model * [STUD_PITCH / 0.0159, STUD_PITCH / 0.0159, 1.0], atol=1e-12)
+    assert np.abs(twin - model)[:, :2].max() > 1e-5  # not the model's own grid
     assert model[0, 2] == pytest.approx(BRICK_HEIGHT)
 
 

@@ -1,7 +1,9 @@
 """The blocks twin's own stacking geometry: DUPLO bricks on a stud lattice.
 
-Bricks of one stack are axis-aligned on a lattice of stud pitch ``p`` (15.9 mm) and body
-height ``h`` (19.2 mm). A :class:`Slot` ``(ix, iy, level, quarter)`` puts a brick's frame at
+Bricks of one stack are axis-aligned on a lattice of stud pitch ``p`` (16.0 mm) and body
+height ``h`` (19.2 mm): LDraw's DUPLO bricks (40 and 48 LDU of 0.4 mm; parts 3437 and 3011),
+not the part model's 15.9 mm pitch, so a factor that uses ``models/duplo_blocks.toml`` faces a
+model error of 0.1 mm per stud step (and the clutch play of :mod:`~factorasm.twins.blocks.scene`). A :class:`Slot` ``(ix, iy, level, quarter)`` puts a brick's frame at
 ``T = Tr(ix p, iy p, level h) Rz(quarter 90 deg)`` in the stack's frame (a brick's frame: bottom
 face at z = 0, centred; the part model's). Every brick has an even number of studs along each
 side, so stud centres sit at half-integer lattice points and a brick covers the unit cells
@@ -11,7 +13,8 @@ This is what the simulated builder can physically do, written apart from the par
 joint algebra: two bricks of one level collide when they share a cell; a brick rests on those
 of the level below whose cells it shares, one stud in each shared cell. The joints of the
 labels are then read off the model (:func:`contact_joints`), and the tests check that the two
-agree (one engaged stud per shared cell, relative poses equal to the model's).
+agree (one engaged stud per shared cell, the same lattice offsets as the model's at the
+model's own pitch, :func:`model_lattice`).
 """
 
 from __future__ import annotations
@@ -29,8 +32,10 @@ from factorasm.assembly.modelfile import BUILTIN_MODELS
 Array = NDArray[np.float64]
 BLOCKS_MODEL = BUILTIN_MODELS / "duplo_blocks.toml"
 """The shipped model of the blocks twin, whose part types :data:`STUDS` describes."""
-PITCH_M = 0.0159
+PITCH_M = 0.016
+"""Stud pitch of the twin's bricks (m): LDraw's 40 LDU."""
 HEIGHT_M = 0.0192
+"""Body height of the twin's bricks (m): LDraw's 48 LDU."""
 STUDS = {"brick_2x2": (2, 2), "brick_2x4": (4, 2)}
 """Studs along the brick's x and y, per part type of ``models/duplo_blocks.toml``."""
 
@@ -45,12 +50,12 @@ class Slot:
     level: int
     quarter: int
 
-    def pose(self) -> Array:
-        """(4, 4) ``T_stack_brick``."""
+    def pose(self, pitch: float = PITCH_M, height: float = HEIGHT_M) -> Array:
+        """(4, 4) ``T_stack_brick`` on a lattice of ``pitch`` and ``height`` (default the twin's)."""
         angle = np.pi / 2 * self.quarter
         pose = np.eye(4)
         pose[:2, :2] = np.round([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-        pose[:3, 3] = (self.ix * PITCH_M, self.iy * PITCH_M, self.level * HEIGHT_M)
+        pose[:3, 3] = (self.ix * pitch, self.iy * pitch, self.level * height)
         return pose
 
     def cells(self, kind: str) -> frozenset[tuple[int, int]]:
@@ -113,6 +118,13 @@ def stack_joints(model: AssemblyModel, stack: Stack) -> frozenset[Joint]:
     return frozenset(j for part in stack for j in contact_joints(model, stack, part))
 
 
+def model_lattice(model: AssemblyModel) -> tuple[float, float]:
+    """The part model's own stud pitch and brick height (m), read off its 2x2 brick's studs:
+    the spacing of their x coordinates and their height."""
+    studs = np.array([c.pose[:3, 3] for c in model.part_types["brick_2x2"].contacts if c.kind == "stud"])
+    return float(np.ptp(studs[:, 0])), float(studs[0, 2])
+
+
 def _relative_key(relative: Array) -> tuple[int, int, int, int]:
     """``T_lower_upper`` as lattice steps ``(dx, dy, dlevel, quarter)``."""
     steps = np.round(relative[:3, 3] / (PITCH_M, PITCH_M, HEIGHT_M)).astype(int)
@@ -129,8 +141,7 @@ def _engaged(model: AssemblyModel, lower: str, upper: str, key: tuple[int, int, 
 def _engaged_pairs(model: AssemblyModel, lower_kind: str, upper_kind: str,
                    key: tuple[int, int, int, int]) -> tuple[tuple[str, str, int], ...]:
     """Contact pairs engaged by an upper brick at lattice offset ``key`` on a lower one."""
-    dx, dy, dlevel, quarter = key
-    target = Slot(dx, dy, dlevel, quarter).pose()
+    target = Slot(*key).pose(*model_lattice(model))  # the same offset on the model's own lattice
     lower_part = next(p for p, k in model.part_type_of.items() if k == lower_kind)
     upper_part = next(p for p, k in model.part_type_of.items() if k == upper_kind and p != lower_part)
     studs = [c.name for c in model.part_types[lower_kind].contacts if c.kind == "stud"]
@@ -139,8 +150,8 @@ def _engaged_pairs(model: AssemblyModel, lower_kind: str, upper_kind: str,
         for hole in holes:
             for twist in (0, 90, 180, 270):
                 joint = Joint(lower_part, stud, upper_part, hole, twist)
-                wanted = target if joint.part_a == lower_part else np.linalg.inv(target)
-                if np.allclose(model.joint_pose(joint), wanted, atol=1e-6):
+                relative = model.joint_pose(joint) if joint.part_a == lower_part else np.linalg.inv(model.joint_pose(joint))
+                if np.allclose(relative, target, atol=1e-6):
                     return tuple(sorted((j.contact_a, j.contact_b, j.twist_deg) if j.part_a == lower_part
                                         else (j.contact_b, j.contact_a, j.twist_deg)
                                         for j in model.engaged_joints(joint)))

@@ -27,13 +27,36 @@ class BlocksTwinConfig(Knobs):
       (attach: median 13.5 s, log-sd 0.95; detach: median 2.2 s), whose toys are screwed
       together, so only their spread and the detach/attach ratio carry over to bricks that
       snap. ``gap_median_s`` 1.0, ``pause_rate`` 0.1, ``pause_median_s`` 5: between actions
-      builders look at the reference model. ``annotator_jitter_s`` 0.15: boundaries labelled on
-      30 Hz video, to a few frames.
+      builders look at the reference model. ``hover_median_s`` 0.8: before fetching a brick
+      the hand hovers over the model while the builder works out where it goes (a log-normal
+      time; 0: no hovering).
+    - What happens at a snap, and what an annotator marks (:mod:`~factorasm.twins.blocks.scene`):
+      the hand lingers on the pressed brick ``linger_median_s`` 0.45 (log-sd ``linger_log_sd``
+      0.8) before it opens, and with ``repress_rate`` 0.2 presses a second time (a brick
+      re-seated: a jolt, no state change). The annotator marks a connect's end when they see
+      the hand leave the brick: each video's annotator waits a habit drawn from
+      U(0, ``annotator_habit_s`` 0.3) after the hand opens, and every boundary (start and
+      end) is off by U(-``annotator_jitter_s``, +``annotator_jitter_s``), 0.1 s: three frames
+      at 30 Hz. No measured spread of snap-to-label-end lags was found; these give a lag
+      interquartile range of about 0.6 s (``factorasm audit``'s twin audit).
+    - Geometry (:mod:`~factorasm.twins.blocks.bricks`): bricks are LDraw's (40 LDU = 16.0 mm stud
+      pitch, 48 LDU = 19.2 mm body height), not the model file's 15.9 mm; every joined brick
+      sits off its nominal seat by clutch play: ``clutch_play_mm`` 0.1 (sd per horizontal
+      axis), ``seat_gap_mm`` 0.1 (mean of an exponential height above a full press),
+      ``clutch_yaw_deg`` 0.25 and ``clutch_tilt_deg`` 0.1 (sd). No published measurement of
+      DUPLO clutch play was found: these are assumed, a stud 9.6 mm across (LDraw) held by a
+      tube's ribs; moulding tolerances (about 0.01 mm) are below them and folded in.
     - ``hand_speed_m_per_s`` 0.8: reaching and carrying speeds of everyday manipulation peak
       near 1 m/s.
     - ``reposition_rate`` 0.2, ``lift_rate`` 0.15: the growing model is slid and turned on the
-      table, or picked up, turned in hand and put down; ``steady_rate`` 0.7: the other hand
-      holds the model while a brick is pressed on or pulled off.
+      table, or picked up, turned in hand and put down; ``steady_rate`` 0.85: the other hand
+      holds the model while a brick is fetched (palm over it) and pressed on (moved aside),
+      or pulled off. ``hover_median_s`` and ``steady_rate`` were calibrated on seeds 100-102
+      (24 videos) towards the paper's "usually completely occluded" during actions, the smallest
+      pair of a grid with the model fully hidden in more than half of the action frames: 53.5%
+      there (49.7% at 0.8 and 0.7;
+      ``benchmarks/calibrate_blocks_occlusion.py``, its grid in
+      ``benchmarks/results/calibration_blocks_occlusion/``).
     - ``tremor_deg`` 0.15: physiological tremor of a hand holding a light object (8-12 Hz,
       a few tenths of a degree).
     - IMU (:mod:`~factorasm.twins.blocks.imu`): ``imu_rate_hz`` 50 (the paper);
@@ -68,11 +91,20 @@ class BlocksTwinConfig(Knobs):
     gap_median_s: float = 1.0
     pause_rate: float = 0.1
     pause_median_s: float = 5.0
-    annotator_jitter_s: float = 0.15
+    hover_median_s: float = 0.8
+    linger_median_s: float = 0.45
+    linger_log_sd: float = 0.8
+    repress_rate: float = 0.2
+    annotator_habit_s: float = 0.3
+    annotator_jitter_s: float = 0.1
+    clutch_play_mm: float = 0.1
+    seat_gap_mm: float = 0.1
+    clutch_yaw_deg: float = 0.25
+    clutch_tilt_deg: float = 0.1
     hand_speed_m_per_s: float = 0.8
     reposition_rate: float = 0.2
     lift_rate: float = 0.15
-    steady_rate: float = 0.7
+    steady_rate: float = 0.85
     tremor_deg: float = 0.15
     imu_rate_hz: float = 50.0
     accel_range_g: float = 8.0
@@ -97,7 +129,7 @@ class BlocksTwinConfig(Knobs):
     PROBABILITIES = ("error_rate", "wrong_slot_share", "disassembly_rate", "subassembly_rate", "reposition_rate",
                      "lift_rate", "steady_rate", "pause_rate", "imu_drop_rate", "imu_drop_burst", "under_weight",
                      "late_notice")
-    POSITIVE = ("attach_median_s", "detach_ratio", "gap_median_s", "pause_median_s", "hand_speed_m_per_s",
+    POSITIVE = ("attach_median_s", "detach_ratio", "gap_median_s", "pause_median_s", "hand_speed_m_per_s", "linger_median_s",
                 "imu_rate_hz", "rgbd_rate_hz", "stored_rate_hz", "search_rate_hz", "accel_range_g", "gyro_range_dps")
     CLOSED = ("under_weight",)
     WHOLE = ("videos",)

@@ -3,7 +3,7 @@
 Everything is built of flat patches no larger than :data:`CELL_M` (about 7 px at 0.6 m), so that
 distorting the vertices (see :mod:`factorasm.twins.blocks.rgbd`) bends straight edges by less
 than 0.1 px. A brick's frame is the part model's: bottom face at z = 0, centred; its studs are
-LDraw's open DUPLO studs (``stud7.dat``). Units are metres; normals are unit and point outward,
+LDraw's open DUPLO studs (``stud7.dat``), at LDraw's pitch. Units are metres; normals are unit and point outward,
 faces are wound counter-clockwise seen from outside.
 """
 
@@ -22,7 +22,8 @@ from factorasm.twins.blocks.bricks import HEIGHT_M, PITCH_M, STUDS
 Array = NDArray[np.float64]
 
 STUD_PITCH = PITCH_M
-"""Stud pitch of DUPLO bricks (m), as in models/duplo_blocks.toml (the twin's stacking geometry's)."""
+"""Stud pitch of DUPLO bricks (m): LDraw's 40 LDU, the twin's stacking geometry's (not the part
+model's 15.9 mm)."""
 BRICK_HEIGHT = HEIGHT_M
 """Body height of a DUPLO brick (m): bottom face at z = 0, top face at z = BRICK_HEIGHT."""
 STUD_RADIUS = 0.0048

@@ -6,15 +6,21 @@ builder sits at the image's bottom edge (world -y), the basket of blocks is on t
 (Sec. V-B). Items moved by the :class:`~factorasm.twins.common.motion.Choreography` are the
 N blocks (the model's part order) and the two hands (N: right, N + 1: left).
 
-What a connect looks like: the hand reaches for the brick (in the basket, on the table, or the
-whole model for a brick going under), dwells (finding it, a log-normal time), grasps, lifts it
-clear, carries it at hand speed to 3 cm above its slot, aligns it (another log-normal time),
-presses it down; the **snap** (the physical state change) is the end of the press; it holds,
-opens and withdraws. The other hand may steady the model meanwhile. A disconnect grasps,
-pulls (the state change is the unsnap at the start of the pull), carries the brick to a free
-spot on the table and lets go. The labelled action runs from the start of the reach to the
-open hand, moved by the annotator's jitter; the state change falls strictly inside (checked),
-never on a boundary. Between actions builders pause, slide or turn the model, or pick it up,
+What a connect looks like: the hand hovers over the model (working out where the brick goes),
+reaches for the brick (in the basket, on the table, or the whole model for a brick going
+under), dwells (finding it, a log-normal time), grasps, lifts it clear, carries it at hand
+speed to 3 cm above its slot, aligns it (another log-normal time), presses it down; the
+**snap** (the physical state change) is the end of the press, the brick seated off its nominal
+seat by the clutch play (:meth:`_Stage.play`); the hand lingers on it (a log-normal time),
+sometimes presses a second time (a jolt, no state change), opens and withdraws. The other hand
+may steady the model meanwhile. A disconnect grasps, pulls (the state change is the unsnap at
+the start of the pull), carries the brick to a free spot on the table and lets go.
+
+What the annotator marks (:func:`annotate`): an action from when they see the hand set off to
+when they see it leave the brick, the end after the hand opens by the annotator's habit (drawn
+once per video), every boundary off by a bounded few frames. Nothing places a boundary from the
+state change: it falls inside its label because the hand is on the brick from before the snap
+until after it opens (a test reads this off the written dataset). Between actions builders pause, slide or turn the model, or pick it up,
 turn it in hand and put it down. Held things shake with physiological tremor (a sum of
 sinusoids at 8-12 Hz, so every pose is a smooth function of time); nothing teleports.
 """
@@ -30,28 +36,29 @@ from numpy.typing import NDArray
 from factorasm.assembly import Action, AssemblyModel, AssemblyState
 from factorasm.assembly.labels import LabelRow, rows_for_action
 from factorasm.twins.blocks.bricks import HEIGHT_M, Slot, stack_joints
+from factorasm.twins.blocks.annotator import annotate
 from factorasm.twins.blocks.builder import Step
 from factorasm.twins.blocks.config import BlocksTwinConfig
 from factorasm.twins.common.motion import MIN_JERK_PEAK, Choreography, yaw_pose
-from factorasm.twins.blocks.meshes import BASKET_FLOOR_M
+from factorasm.twins.blocks.setting import (
+    BASKET_CENTRE,
+    PALM_DOWN,
+    READY,
+    REST,
+    WORK_PLACE,
+    initial_poses,
+    reference_poses,
+    skin_colour,
+)
 from factorasm.geometry.lie import se3_exp, so3_exp, so3_log
 from factorasm.geometry.se3 import make_pose
 
 Array = NDArray[np.float64]
-WORK_PLACE = np.array([0.02, 0.03, 0.0])
-BASKET_CENTRE = np.array([-0.25, 0.04, 0.0])
-REFERENCE_PLACE = np.array([0.24, -0.16, 0.0])
-REST = {"right": np.array([0.16, -0.36, 0.12]), "left": np.array([-0.16, -0.36, 0.12])}
-READY = {"right": np.array([0.02, -0.14, 0.13]), "left": np.array([-0.14, -0.2, 0.12])}
-"""Where a hand waits between actions that follow one another without a pause."""
 GRASP_CLEARANCE_M = 0.015
 APPROACH_M = 0.03
 LIFT_M = 0.1
-MIN_CHANGE_MARGIN_S = 0.2
 MAX_TURN_RAD_S = 4.0
 """Peak angular speed of a hand turning what it holds (a brisk wrist turn)."""
-PALM_DOWN = se3_exp([np.pi, 0.0, 0.0, 0.0, 0.0, 0.0])
-"""A hand frame's half turn about its x axis: its z (the palm normal) then points down."""
 
 
 @dataclass
@@ -136,6 +143,7 @@ class _Stage:
     holds: list[tuple[tuple[int, ...], float, float]] = field(default_factory=list)
     snaps: list[tuple[float, tuple[int, ...], tuple[int, ...]]] = field(default_factory=list)
     busy_hand: dict[str, float] = field(default_factory=lambda: {"right": 0.0, "left": 0.0})
+    repressed: list[float] = field(default_factory=list)
 
     @property
     def hand(self) -> dict[str, int]:
@@ -155,8 +163,12 @@ class _Stage:
         self.holds = [(items, start, t if end == np.inf and h in items else end) for items, start, end in self.holds]
 
     def snap(self, t: float, moving: Sequence[str], onto: Sequence[str]) -> None:
-        """A snap (or unsnap) at ``t`` of the bricks ``moving`` onto (or off) ``onto``."""
-        self.snaps.append((t, self.index(moving), self.index([p for p in onto if p not in moving])))
+        """A snap (or unsnap) at ``t`` of the bricks ``moving`` onto (or off) ``onto``, and the
+        jolts of the second presses :meth:`place` made since the last snap (same bricks)."""
+        onto_items = self.index([p for p in onto if p not in moving])
+        for when in (t, *self.repressed):
+            self.snaps.append((when, self.index(moving), onto_items))
+        self.repressed.clear()
 
     def index(self, parts: Sequence[str]) -> tuple[int, ...]:
         return tuple(self.model.part_names.index(p) for p in parts)
@@ -179,9 +191,35 @@ class _Stage:
         self.grips[hand] += [(start, self.grips[hand][-1][1]), (start + seconds, value)]
         return start + seconds
 
-    def log_normal(self, median: float) -> float:
-        """A log-normal time of this median and the config's log-sd, at most 5 medians."""
-        return float(median * min(np.exp(self.config.action_log_sd * self.rng.normal()), 5.0))
+    def log_normal(self, median: float, log_sd: float | None = None) -> float:
+        """A log-normal time of this median and log-sd (default the config's ``action_log_sd``),
+        at most 5 medians."""
+        log_sd = self.config.action_log_sd if log_sd is None else log_sd
+        return float(median * min(np.exp(log_sd * self.rng.normal()), 5.0))
+
+    def play(self) -> Array:
+        """(4, 4) where a joined brick sits against its nominal seat: clutch play, ``N(0,
+        clutch_play_mm^2)`` per horizontal axis, an exponential seat gap of mean
+        ``seat_gap_mm`` above a full press, yaw ``N(0, clutch_yaw_deg^2)`` and tilts ``N(0,
+        clutch_tilt_deg^2)`` about the horizontal axes (knobs of
+        :class:`~factorasm.twins.blocks.config.BlocksTwinConfig`)."""
+        config, rng = self.config, self.rng
+        shift = [*(rng.normal(size=2) * config.clutch_play_mm * 1e-3), rng.exponential(config.seat_gap_mm * 1e-3)]
+        turn = np.radians([*(rng.normal(size=2) * config.clutch_tilt_deg), rng.normal() * config.clutch_yaw_deg])
+        return make_pose(translation=shift) @ se3_exp([*turn, 0.0, 0.0, 0.0])
+
+    def hover(self, hand: str, start: float) -> float:
+        """Before fetching, the hand hovers 3-6 cm over the model's top for a log-normal time of
+        median ``hover_median_s`` (the builder works out where the next brick goes); returns when
+        it sets off for the brick. No model yet: nothing to hover over."""
+        if not self.stack or self.config.hover_median_s <= 0:
+            return start
+        h, rng = self.hand[hand], self.rng
+        items = list(self.index(list(self.stack)))
+        centre, top = self.chore.current[items, :3, 3].mean(axis=0), self.chore.current[items, 2, 3].max()
+        over = make_pose(translation=[*(centre[:2] + rng.normal(size=2) * 0.01), top + HEIGHT_M + rng.uniform(0.03, 0.06)])
+        t = self.move_to((h,), h, over @ yaw_pose(np.pi / 2 + rng.normal() * 0.3) @ PALM_DOWN, start, minimum=0.3)
+        return t + self.log_normal(self.config.hover_median_s)
 
     def grasp_pose(self, pose: Array, height: float = HEIGHT_M) -> Array:
         """A palm-down hand over a brick's top at ``pose``, fingers turned as near world +y as
@@ -221,8 +259,15 @@ class _Stage:
         t = self.move_to(group, i, make_pose(translation=[0, 0, 0.004]) @ target, t, minimum=align)
         contact = self.move_to(group, i, target, t, minimum=0.12 if press else 0.25)
         self.release(hand, contact)
-        opened = self.set_grip(hand, contact + self.rng.uniform(0.15, 0.5), 0.2)
-        return contact, opened
+        if not press:
+            return contact, self.set_grip(hand, contact + self.rng.uniform(0.15, 0.5), 0.2)
+        held = contact + self.log_normal(self.config.linger_median_s, self.config.linger_log_sd)
+        if self.rng.random() < self.config.repress_rate:  # lifts the palm a few mm and presses again
+            lifted = self.travel((h,), make_pose(translation=[0.0, 0.0, 0.006]), held, minimum=0.12)
+            again = self.travel((h,), make_pose(translation=[0.0, 0.0, -0.006]), lifted, minimum=0.12)
+            self.repressed.append(again)
+            held = again + self.log_normal(self.config.linger_median_s / 2, self.config.linger_log_sd)
+        return contact, self.set_grip(hand, held, 0.2)
 
     def withdraw(self, hand: str, start: float, rest: bool = False) -> float:
         """Take the hand back to where it waits (off the table when ``rest``)."""
@@ -243,11 +288,24 @@ class _Stage:
         return make_pose(translation=[centre[0] - 0.03, centre[1] - 0.035, top + HEIGHT_M + 0.015]) \
             @ yaw_pose(np.pi / 2 + 0.4) @ PALM_DOWN
 
-    def steady(self, pose: Array, start: float, until: float) -> None:
+    def cover_pose(self, parts: Sequence[str]) -> Array:
+        """Where the left hand holds ``parts`` while the right fetches a brick: palm down over
+        the model's middle, resting on its top, fingers away from the builder."""
+        centre = self.chore.current[list(self.index(parts)), :3, 3].mean(axis=0)
+        top = max(self.chore.current[i, 2, 3] for i in self.index(parts))
+        return make_pose(translation=[centre[0], centre[1] - 0.01, top + HEIGHT_M + 0.015]) @ yaw_pose(np.pi / 2) \
+            @ PALM_DOWN
+
+    def steady(self, pose: Array, start: float, until: float, cover: tuple[Array, float] | None = None) -> None:
         """The left hand goes to ``pose`` from ``start`` (as soon as it is free), grips until
-        ``until``, opens and goes back; if it cannot be there before ``until``, it goes back."""
+        ``until``, opens and goes back; if it cannot be there before ``until``, it goes back.
+        With ``cover`` (a pose and a time), it first holds the model at that pose until that
+        time (while the right hand fetches), then moves aside to ``pose``."""
         h = self.hand["left"]
-        reach = self.move_to((h,), h, pose, max(start, self.busy_hand["left"]), minimum=0.4)
+        begin = max(start, self.busy_hand["left"])
+        if cover is not None:
+            begin = max(self.set_grip("left", self.move_to((h,), h, cover[0], begin, minimum=0.4), 0.3), cover[1])
+        reach = self.move_to((h,), h, pose, begin, minimum=0.3 if cover is not None else 0.4)
         if reach < until:
             gripped = self.set_grip("left", reach, 0.5)
             self.withdraw("left", self.set_grip("left", max(until, gripped), 0.2) + 0.1)
@@ -257,13 +315,13 @@ class _Stage:
 
 def perform(model: AssemblyModel, target: str, target_stack: dict[str, Slot], steps: Sequence[Step],
             config: BlocksTwinConfig, rng: np.random.Generator) -> Performance:
-    """Turn a build into motion, labels and state changes (module docstring). Raises
-    ``RuntimeError`` if a state change would not fall strictly inside its labelled action."""
+    """Turn a build into motion, labels and state changes (module docstring)."""
     basket = make_pose(translation=BASKET_CENTRE) @ yaw_pose(rng.uniform(-0.1, 0.1))
-    stage = _Stage(model, config, rng, Choreography(_initial_poses(model, basket, rng)))
+    stage = _Stage(model, config, rng, Choreography(initial_poses(model, basket, rng)))
     labels: list[LabelRow] = []
     changes: list[tuple[float, AssemblyState]] = []
     t, previous_end = 0.5 + rng.exponential(1.0), 0.0
+    habit = rng.uniform(0.0, config.annotator_habit_s)  # this video's annotator
     for step in steps:
         t += stage.log_normal(config.gap_median_s)
         if not stage.in_hand:  # a brick held up waits in the hand: no pause, no moving the model
@@ -276,11 +334,7 @@ def perform(model: AssemblyModel, target: str, target_stack: dict[str, Slot], st
         if after == before:
             continue
         changes.append((change, after))
-        jitter = np.clip(rng.normal(size=2) * config.annotator_jitter_s, -0.4, 0.4)
-        label_start = round(max(min(start + jitter[0], change - MIN_CHANGE_MARGIN_S), previous_end + 0.05), 3)
-        label_end = round(max(end + jitter[1], change + MIN_CHANGE_MARGIN_S), 3)
-        if not label_start + MIN_CHANGE_MARGIN_S - 1e-3 <= change <= label_end - MIN_CHANGE_MARGIN_S + 1e-3:
-            raise RuntimeError(f"the state change at {change:.3f} s is not inside its label [{label_start}, {label_end}]")
+        label_start, label_end = annotate(start, end, previous_end, habit, config.annotator_jitter_s, rng)
         action = Action(model, added=after.joints - before.joints, removed=before.joints - after.joints)
         labels += rows_for_action(action, label_start, label_end)
         previous_end = label_end
@@ -292,7 +346,7 @@ def perform(model: AssemblyModel, target: str, target_stack: dict[str, Slot], st
     for hand in stage.grips:
         stage.grips[hand].append((duration, stage.grips[hand][-1][1]))
     return Performance(model, target, labels, changes, stage.snaps, duration, stage.chore, stage.grips, stage.holds,
-                       tremor, basket, _reference(target_stack, rng), _skin(rng))
+                       tremor, basket, reference_poses(target_stack, rng), skin_colour(rng))
 
 
 def _do(stage: _Stage, step: Step, start: float) -> tuple[float, float, float]:
@@ -312,7 +366,8 @@ def _do(stage: _Stage, step: Step, start: float) -> tuple[float, float, float]:
         return start, t, t
     if step.in_hand:  # the left hand presses a brick onto the one held up
         held = list(stage.in_hand)
-        pose = stage.chore.current[stage.index(held[:1])[0]] @ np.linalg.inv(stage.in_hand[held[0]].pose()) @ step.slot.pose()
+        pose = stage.chore.current[stage.index(held[:1])[0]] @ np.linalg.inv(stage.in_hand[held[0]].pose()) \
+            @ step.slot.pose() @ stage.play()
         begin = max(start, stage.busy_hand["left"])
         _, t = stage.fetch("left", [step.part], step.part, begin, dwell)
         change, opened = stage.place("left", [step.part], step.part, pose, t, align, press=True)
@@ -334,16 +389,17 @@ def _do(stage: _Stage, step: Step, start: float) -> tuple[float, float, float]:
         return _under(stage, step, start, dwell, align)
     slots = {step.part: step.slot, **{p: stage.in_hand[p] for p in step.carried}}
     model_parts = list(stage.stack)
-    hold = stage.steady_pose(model_parts) if rng.random() < config.steady_rate else None
+    hold = (stage.steady_pose(model_parts), stage.cover_pose(model_parts)) if rng.random() < config.steady_rate else None
     if step.carried:
         t = start  # the pair is already in the right hand
         stage.in_hand.clear()
     else:
-        _, t = stage.fetch("right", [step.part], step.part, start, dwell)
+        _, t = stage.fetch("right", [step.part], step.part, stage.hover("right", start), dwell)
     stage.stack.update(slots)
-    change, opened = stage.place("right", list(slots), step.part, stage.lattice_pose(step.slot), t, align, press=True)
-    if hold is not None:
-        stage.steady(hold, start, change + 0.2)
+    seat = stage.lattice_pose(step.slot) @ stage.play()
+    change, opened = stage.place("right", list(slots), step.part, seat, t, align, press=True)
+    if hold is not None:  # holds the model while the right hand fetches, moves aside as the brick comes
+        stage.steady(hold[0], start, change + 0.2, cover=(hold[1], t))
     stage.snap(change, list(slots), stage.state().component_of(step.part))
     stage.withdraw("right", opened)
     return start, change, opened
@@ -361,7 +417,7 @@ def _under(stage: _Stage, step: Step, start: float, dwell: float, align: float) 
     label_start = stage.withdraw("right", opened) + stage.rng.uniform(0.2, 1.0)
     top = max(model_parts, key=lambda p: stage.chore.current[stage.index([p])[0], 2, 3])
     _, t = stage.fetch("right", model_parts, top, label_start, dwell * 0.5)
-    new_frame = stage.chore.current[stage.index([step.part])[0]] @ np.linalg.inv(step.slot.pose())
+    new_frame = stage.chore.current[stage.index([step.part])[0]] @ np.linalg.inv(step.slot.pose() @ stage.play())
     anchor = model_parts[0]
     change, opened = stage.place("right", model_parts, anchor, new_frame @ stage.stack[anchor].pose(), t, align, press=True)
     stage.frame = new_frame
@@ -376,7 +432,7 @@ def _pull(stage: _Stage, step: Step, start: float, dwell: float) -> tuple[float,
     side = [p for p in stage.state().component_of(step.part) if p != step.part]
     rest = [p for p in stage.stack if p != step.part]
     hold = stage.steady_pose(rest) if rest and stage.rng.random() < stage.config.steady_rate else None
-    grasped, t = stage.fetch("right", [step.part], step.part, start, dwell)
+    grasped, t = stage.fetch("right", [step.part], step.part, stage.hover("right", start), dwell)
     if hold is not None:
         stage.steady(hold, start, grasped + 0.2)
     change = grasped  # the unsnap: the pull starts as the grasp closes; until then nothing moves
@@ -427,32 +483,4 @@ def _free_spot(stage: _Stage) -> Array:
             break
     return make_pose(translation=[*spot, 0.0]) @ yaw_pose(stage.rng.uniform(-np.pi, np.pi))
 
-
-def _initial_poses(model: AssemblyModel, basket: Array, rng: np.random.Generator) -> Array:
-    """(N + 2, 4, 4) the blocks lying on the floor of the ``basket`` (its pose) in two columns
-    of four, the hands at rest."""
-    order = rng.permutation(len(model.part_names))
-    poses = []
-    for k in order:
-        column, row = divmod(int(k), 4)
-        position = [(column - 0.5) * 0.12 + rng.uniform(-0.01, 0.01), (row - 1.5) * 0.045, BASKET_FLOOR_M]
-        poses.append(basket @ make_pose(translation=position) @ yaw_pose(rng.uniform(-0.12, 0.12) + np.pi * rng.integers(2)))
-    rests = [make_pose(translation=REST[h]) @ yaw_pose(np.pi / 2) @ PALM_DOWN for h in ("right", "left")]
-    return np.stack([*poses, *rests])
-
-
-def _reference(target_stack: dict[str, Slot], rng: np.random.Generator) -> dict[str, Array]:
-    """The reference model's brick poses (a second set of bricks, standing in the lower right)."""
-    lowest = min(s.level for s in target_stack.values())
-    frame = make_pose(translation=REFERENCE_PLACE + [0.0, 0.0, -lowest * HEIGHT_M]) @ yaw_pose(rng.uniform(-0.3, 0.3))
-    return {part: frame @ slot.pose() for part, slot in target_stack.items()}
-
-
-SKIN_TONES = ((0.94, 0.78, 0.66), (0.87, 0.67, 0.53), (0.76, 0.55, 0.41), (0.55, 0.37, 0.26), (0.36, 0.24, 0.17))
-"""sRGB skin tones from light to dark (the Fitzpatrick scale's range, as sRGB)."""
-
-
-def _skin(rng: np.random.Generator) -> tuple[float, float, float]:
-    base = np.array(SKIN_TONES[int(rng.integers(len(SKIN_TONES)))])
-    return tuple(float(v) for v in np.clip(base * rng.uniform(0.93, 1.07, 3), 0.0, 1.0))
 

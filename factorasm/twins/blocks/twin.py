@@ -108,7 +108,7 @@ def simulate_duplo_blocks(out: str | Path, seed: int = 0, config: BlocksTwinConf
     write_manifest(root, "duplo_blocks_twin", BLOCKS_MODEL, config.rgbd_rate_hz, {CAMERA_NAME: camera.T_world_camera}, {},
                    names, rgbd=rgbd, imu=ImuSettings(config.imu_rate_hz, tuple(model.part_names)))
     keyframed = set(np.random.default_rng([seed, 1 << 20]).choice(len(names), int(config.keyframed_videos), replace=False).tolist())
-    targets = _targets(config)
+    targets = draw_targets(seed, int(config.videos))
     tasks = [(str(root), name, targets[k], seed, k, config, k in keyframed) for k, name in enumerate(names)
              if not (root / "truth" / f"{name}.json").exists()]
     if workers > 1 and len(tasks) > 1:
@@ -137,11 +137,13 @@ def _claim(root: Path, seed: int, config: BlocksTwinConfig) -> None:
         path.write_text(json.dumps(wanted, indent=1))
 
 
-def _targets(config: BlocksTwinConfig) -> list[str]:
-    """The target of each video: the six in turn (so every fold of a cross-validation sees
-    all). The videos' names do not say which (only ``truth/`` does)."""
+def draw_targets(seed: int, videos: int) -> list[str]:
+    """The target of each of ``videos`` videos, drawn by ``seed``: each of the six about equally
+    often (a seeded shuffle of the six repeated), in an order that neither the index nor the name
+    (``vNNN``) says anything about; only ``truth/`` does."""
     names = list(_TARGET_NAMES)
-    return [names[k % len(names)] for k in range(int(config.videos))]
+    repeated = [names[k % len(names)] for k in range(videos)]
+    return [repeated[k] for k in np.random.default_rng([seed, 1 << 21]).permutation(videos)]
 
 
 _TARGET_NAMES = ("crossed_tower", "bridge", "staircase", "pyramid", "wall", "twin_towers")
@@ -169,7 +171,8 @@ class SimulatedVideo:
     (RGB-D frames rendered lazily as they are consumed, IMU tables, keyframes), and what only the
     simulator knows: the ``performance``, the frames' true ``capture`` times (F,) and receive
     ``stamps`` (F,) at the camera's rate, the ``stored`` frame indices, and the ``search`` ed
-    frames with the model's ``visible`` and ``unoccluded`` pixel counts."""
+    frames with the model's ``visible`` and ``unoccluded`` pixel counts, and the camera's
+    ``delay_s`` (receive time minus capture time, before jitter; the labels are shifted by it)."""
 
     name: str
     keyframed: bool
@@ -182,6 +185,7 @@ class SimulatedVideo:
     search: NDArray[np.intp]
     visible: NDArray[np.int64]
     unoccluded: NDArray[np.int64]
+    delay_s: float
 
     def summary(self) -> VideoSummary:
         during = _during_actions(self.labels, self.stamps[self.search])
@@ -220,7 +224,7 @@ def simulate_video(name: str, target: str, rng: np.random.Generator, config: Blo
     frames = _frames(renderer, performance, capture, stamps, stored, colors, SensorEffects(), rng)
     keyframes = [Keyframe(segment, float(stamps[k])) for segment, k in sorted(keys.items())]
     return SimulatedVideo(name, keyframed, labels, VideoStreams(rgbd=frames, imus=imus, keyframes=keyframes), performance,
-                          capture, stamps, stored, search, visible, unoccluded)
+                          capture, stamps, stored, search, visible, unoccluded, delay)
 
 
 def generate_video(root: Path, name: str, target: str, rng: np.random.Generator, config: BlocksTwinConfig,
@@ -313,6 +317,19 @@ def _occlusion(renderer: SceneRenderer, performance: Performance, times: Array, 
     return visible, unoccluded
 
 
+def hidden_during_actions(performance: Performance, renderer: SceneRenderer, rng: np.random.Generator,
+                          rate_hz: float = 2.0) -> Array:
+    """(K,) the share of the model's pixels hidden by the hands, ``1 - visible / unoccluded``,
+    at times ``rate_hz`` apart inside the labelled actions where the model has pixels (brick
+    colours drawn from ``rng``): what ``factorasm stats`` reports as occlusion, without writing
+    a video (for calibrating the hands' habits)."""
+    times = np.arange(0.0, performance.duration, 1.0 / rate_hz)
+    times = times[_during_actions(performance.labels, times)]
+    visible, unoccluded = _occlusion(renderer, performance, times, _brick_colors(performance.model, rng))
+    seen = unoccluded > 0
+    return 1.0 - visible[seen] / unoccluded[seen]
+
+
 def _keyframes(labels, stamps: Array, search: NDArray[np.intp], visible, unoccluded) -> dict[int, int]:
     """Segment index -> frame index of its least-occluded searched frame (the largest visible
     share of the model; where the state has no joints, the first searched frame)."""
@@ -345,6 +362,8 @@ def _write_truth(root: Path, video: SimulatedVideo) -> None:
     np.savez_compressed(folder / f"{video.name}.npz", target=np.array(performance.target), frames=np.array(stored), capture_s=video.capture[stored],
                         stamps_s=video.stamps[stored], poses=performance.poses(video.capture[stored])[:, : len(model.part_names)],
                         state=np.array([index[s] for s in performance.states_at(video.capture[stored])]), states=np.array(text),
-                        changes_s=np.array([c[0] for c in performance.changes]), search_frames=video.search,
+                        changes_s=np.array([c[0] for c in performance.changes]),
+                        changes_stamp_s=np.array([c[0] for c in performance.changes]) + video.delay_s,
+                        search_frames=video.search,
                         search_stamps_s=video.stamps[video.search],
                         visible=video.visible, unoccluded=video.unoccluded)
