@@ -258,11 +258,21 @@ def _framewise_cll(terms: LinearTerms, labels: NDArray[np.intp], values: Mapping
     return value, gradient
 
 
+SCORE_DECIMALS = 9
+"""Scores reach the decoder rounded to 1e-9 nats (:func:`floor_scores`)."""
+
+
 def floor_scores(scores: Array, outlier_nats: float) -> Array:
-    """(T, S) ``logaddexp(f, max_s f - C)`` (module docstring); ``C = inf`` leaves ``f``."""
-    if not np.isfinite(outlier_nats):
-        return scores
-    return np.logaddexp(scores, scores.max(axis=1, keepdims=True) - outlier_nats)
+    """(T, S) ``logaddexp(f, max_s f - C)`` (module docstring; ``C = inf`` leaves ``f``), rounded
+    to ``SCORE_DECIMALS`` decimals. The rounding keeps ties exact: states that score alike
+    (joints of hidden parts) differ only in the last bits of a float, and those bits depend on
+    the BLAS kernels of the machine (OpenBLAS picks them by CPU), so without it the decoder
+    broke such ties differently from one machine to the next (the main job's assembly accuracy
+    ranged over 74.3-77.7 with ``OPENBLAS_CORETYPE`` alone); rounded, a tie goes to the lowest
+    index everywhere. 1e-9 nats is far below any difference a score means."""
+    if np.isfinite(outlier_nats):
+        scores = np.logaddexp(scores, scores.max(axis=1, keepdims=True) - outlier_nats)
+    return np.round(scores, SCORE_DECIMALS)
 
 
 def _within(scores: Array, labels: NDArray[np.intp], outlier_nats: float) -> NDArray[np.intp]:

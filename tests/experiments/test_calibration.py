@@ -82,7 +82,7 @@ def test_the_twins_defaults_are_the_recorded_calibrations_choice():
     """``benchmarks/results/calibration_ikea_chair/`` holds the output of ``factorasm
     calibrate ikea-chair`` (every grid run and the choice); the defaults must be that choice."""
     defaults = TwinConfig()
-    rounds = (RECORDED / "round1", RECORDED / "round2", RECORDED)  # oldest first; the last is the current twin's
+    rounds = (RECORDED / "round1", RECORDED / "round2", RECORDED / "round3", RECORDED)  # oldest first; the last is the current twin's
     choices = [json.loads((folder / "chosen.json").read_text()) for folder in rounds]
     for k, (folder, chosen) in enumerate(zip(rounds, choices)):
         with (folder / "grid.csv").open(newline="") as handle:

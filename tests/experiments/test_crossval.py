@@ -158,6 +158,17 @@ def test_k_folds_and_bad_fold_counts():
         fold_groups(videos, "all")
 
 
+def test_folds_dealt_by_a_seed_cover_every_video_once_and_refuse_loo():
+    videos = [f"v{k}" for k in range(12)]
+    groups = fold_groups(videos, "3", seed=5)
+    assert sorted(v for g in groups for v in g) == sorted(videos) and [len(g) for g in groups] == [4, 4, 4]
+    assert all(g == sorted(g, key=videos.index) for g in groups)  # each fold in the dataset's order
+    assert groups == fold_groups(videos, "3", seed=5) != fold_groups(videos, "3", seed=6)
+    assert groups != fold_groups(videos, "3")
+    with pytest.raises(CrossvalError, match="--fold-seed draws k folds"):
+        fold_groups(videos, "loo", seed=5)
+
+
 def test_crossval_runs_reports_claims_its_folder_and_refuses_bad_input(twin, tmp_path):
     out = tmp_path / "run"
     messages = []

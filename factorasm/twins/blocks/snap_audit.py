@@ -12,6 +12,10 @@ Per labelled action ``[start, end]`` (the k-th distinct interval of a video, whi
 k-th state change ``c``), by kind (connect, disconnect) and over all: the share of actions whose
 snap lies within one frame (``1 / frame_rate_hz``) of the end, and of either boundary; the
 quartiles of ``end - c`` and their interquartile range; the share of snaps outside their label.
+Over all actions also ``recording_click_within_0_1_s_of_the_snap``: how often the
+recording-only audit's click (the largest jolt inside the label) is the true snap, within
+0.1 s: the limit of that audit, which cannot tell a snap from a second press, a set-down or a
+grasp.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 from factorasm.assembly.labels import write_labels
 from factorasm.data.format.dataset import Dataset, load_dataset
 from factorasm.errors import DatasetFormatError, FactorasmError
+from factorasm.twins.common.imu_audit import action_clicks
 
 KINDS = ("connect", "disconnect")
 
@@ -38,6 +43,7 @@ def audit_snap_timing(root: str | Path, dataset: Dataset | None = None) -> dict[
     frame = 1.0 / dataset.frame_rate_hz
     lags: dict[str, list[float]] = {kind: [] for kind in KINDS}
     starts: dict[str, list[float]] = {kind: [] for kind in KINDS}
+    found: list[bool] = []
     for video in dataset.videos:
         if not video.labels:
             continue
@@ -50,10 +56,15 @@ def audit_snap_timing(root: str | Path, dataset: Dataset | None = None) -> dict[
         for (start, end, action), change in zip(intervals, changes):
             lags[action].append(end - change)
             starts[action].append(change - start)
+        if video.imus:
+            snap_of = {(start, end): change for (start, end, _), change in zip(intervals, changes)}
+            found += [abs(when - snap_of[(start, end)]) <= 0.1 for start, end, when, _ in action_clicks(video)]
     if not any(lags.values()):
         raise FactorasmError(f"{root}: no labelled video to audit")
     figures = {kind: _figures(np.array(lags[kind]), np.array(starts[kind]), frame) for kind in KINDS if lags[kind]}
     figures["all"] = _figures(np.concatenate([lags[k] for k in KINDS]), np.concatenate([starts[k] for k in KINDS]), frame)
+    if found:
+        figures["all"]["recording_click_within_0_1_s_of_the_snap"] = round(float(np.mean(found)), 4)
     return {"frame_s": round(frame, 4), **figures}
 
 

@@ -308,6 +308,16 @@ def _handled_mask(handled: Sequence[tuple[tuple[int, ...], float, float]], times
 
 
 # ------------------------------------------------------------------------------ the recording
+REPORTED_DECIMALS = 5
+"""Decimals of a detection as the detector reports it: ``x, y, z`` to 10 micrometres and the
+quaternion to 1e-5 (0.001 degrees), far below the detections' noise (millimetres, a degree).
+Rounded so, the twin's files do not depend on the last bits of the floating-point environment
+(numpy's SIMD kernels and the BLAS differ by CPU, by about 1e-14 here; a value then lands on
+the other side of a rounding step with a chance of about 1e-9): unrounded, two machines wrote
+values 1e-14 apart, and decoding them gave a main-job assembly accuracy of 76.4 on one and
+77.0 on the other."""
+
+
 def _record(model: AssemblyModel, bundles: dict[str, dict[int, Array]], true_cameras: dict[str, Array],
             events: PhysicalEvents, config: TwinConfig, rng: np.random.Generator) -> dict[str, MarkerTable]:
     """Marker detections per camera (:mod:`~factorasm.twins.chair.sensors`)."""
@@ -331,7 +341,8 @@ def _record(model: AssemblyModel, bundles: dict[str, dict[int, Array]], true_cam
     for name, head_camera in true_cameras.items():
         seen, measured = detect_markers(events.poses, heads @ head_camera, handled, layout, camera, noise, hand_hidden, rng)
         frame, marker = np.nonzero(seen)  # row-major: time order, then marker order
-        tables[name] = MarkerTable.from_poses(times[frame], ids[marker], measured[frame, marker])
+        table = MarkerTable.from_poses(times[frame], ids[marker], measured[frame, marker])
+        tables[name] = MarkerTable(table.timestamp, table.marker, np.round(table.values, REPORTED_DECIMALS))
     return tables
 
 
