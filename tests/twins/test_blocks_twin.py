@@ -537,3 +537,18 @@ def test_the_snap_audit_names_a_truth_file_it_cannot_read(small_twin, tmp_path) 
     np.savez_compressed(path, **kept)
     with pytest.raises(DatasetFormatError, match=rf"{path.name}, field 'changes_stamp_s': missing"):
         audit_snap_timing(broken)
+
+
+def test_the_files_do_not_depend_on_the_number_of_workers(small_twin, tmp_path) -> None:
+    """The small twin written by two spawned workers is the one written in this process, file for
+    file (each video from its own seed)."""
+    import filecmp
+
+    from factorasm.experiments.simulate import simulate_twin
+
+    other = simulate_twin("duplo-blocks", tmp_path / "twin", seed=7, knobs={"videos": "2", "keyframed_videos": "1"},
+                          small=True, workers=2, bar=False).root
+    names = sorted(str(p.relative_to(small_twin)) for p in small_twin.rglob("*") if p.is_file())
+    assert names == sorted(str(p.relative_to(other)) for p in other.rglob("*") if p.is_file()) and len(names) > 50
+    _, mismatch, errors = filecmp.cmpfiles(small_twin, other, names, shallow=False)
+    assert not mismatch and not errors, mismatch[:3]
