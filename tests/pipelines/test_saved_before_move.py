@@ -1,6 +1,9 @@
 """A pipeline and a segmenter saved by main before the layout changed (tests/data/saved_before_move,
 written at 4ee75db) still load, by their own loaders and by the one ``factorasm.pipelines.load``,
-and predict exactly what that main predicted."""
+and predict what that main predicted: the segmenter exactly; the pipeline exactly but at exact
+ties, which scores rounded before decoding (``floor_scores``, so that ties break alike on
+every machine) break by the decoder's rule, where that main broke them by the last bits of
+its floats: there the two segmentations score the same."""
 
 from __future__ import annotations
 
@@ -8,24 +11,41 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from factorasm.data.format.dataset import load_dataset
 from factorasm import pipelines
 from factorasm.data.readers.scores import read_scores
-from factorasm.pipelines.pipeline import load, predict
+from factorasm.pipelines.pipeline import Pipeline, load, predict
+from factorasm.pipelines.protocol import floor_scores
 from factorasm.pipelines.segmenter import load_segmenter
+from factorasm.segmental.segments import labels_to_segments
 
 SAVED = Path(__file__).resolve().parents[1] / "data" / "saved_before_move"
+
+
+def assert_predicts_as_saved(pipeline: Pipeline, times: np.ndarray, predicted: np.ndarray) -> None:
+    """The saved frames and states, but for frames where the saved segmentation and today's
+    score alike (to 1e-6 nats) under the pipeline's model: a tie broken otherwise."""
+    expected = np.load(SAVED / "pipeline_expected.npz")
+    np.testing.assert_array_equal(times, expected["times"])
+    assert len(set(predicted.tolist())) > 1  # a real decode, not a constant
+    if (predicted == expected["predicted"]).all():
+        return
+    assert (predicted != expected["predicted"]).mean() < 0.03
+    dataset = load_dataset(SAVED / "dataset")
+    _, observations = dataset.part_observations(dataset.videos[0])
+    terms = pipeline.factor.linear_terms(observations, list(pipeline.states))
+    scores = floor_scores(terms.scores(pipeline.fold.values), pipeline.fold.outlier_nats)
+    crf = pipeline.fold.crf
+    assert crf.score(scores, labels_to_segments(predicted)) == \
+        pytest.approx(crf.score(scores, labels_to_segments(expected["predicted"])), abs=1e-6)
 
 
 def test_a_pipeline_saved_before_the_move_loads_and_predicts_as_it_did():
     pipeline = load(SAVED / "pipeline")
     dataset = load_dataset(SAVED / "dataset")
-    times, predicted = predict(pipeline, dataset, dataset.videos[0])
-    expected = np.load(SAVED / "pipeline_expected.npz")
-    np.testing.assert_array_equal(times, expected["times"])
-    np.testing.assert_array_equal(predicted, expected["predicted"])
-    assert len(set(predicted.tolist())) > 1  # a real decode, not a constant
+    assert_predicts_as_saved(pipeline, *predict(pipeline, dataset, dataset.videos[0]))
 
 
 def test_a_segmenter_saved_before_the_move_loads_and_predicts_as_it_did():
@@ -42,10 +62,7 @@ def test_the_one_loader_returns_each_saved_kind_and_it_predicts_as_it_did():
     segmenter = pipelines.load(SAVED / "segmenter")
     assert isinstance(pipeline, pipelines.Pipeline) and isinstance(segmenter, pipelines.Segmenter)
     dataset = load_dataset(SAVED / "dataset")
-    times, predicted = pipeline.predict(dataset, dataset.videos[0])
-    expected = np.load(SAVED / "pipeline_expected.npz")
-    np.testing.assert_array_equal(times, expected["times"])
-    np.testing.assert_array_equal(predicted, expected["predicted"])
+    assert_predicts_as_saved(pipeline, *pipeline.predict(dataset, dataset.videos[0]))
     scored = {v.name: v for v in read_scores(SAVED / "scores", "log", background="background").videos}
     expected = np.load(SAVED / "segmenter_expected.npz")
     for name in expected.files:

@@ -263,16 +263,18 @@ def _estimate_spread(config: TwinConfig, by_camera: bool) -> float:
 
 
 def test_marker_gluing_and_camera_calibration_errors_are_what_makes_estimates_disagree():
-    """With the sensor noise off, a part's estimates from its markers agree exactly unless the
-    markers' true placement differs from the manifest's (per video), and the two cameras agree
-    unless their extrinsics are off (per dataset)."""
+    """With the sensor noise off, a part's estimates from its markers agree to the detections'
+    reported precision (``REPORTED_DECIMALS``: 10 um, 1e-5) unless the markers' true placement
+    differs from the manifest's (per video), and the two cameras agree unless their extrinsics
+    are off (per dataset)."""
     exact = TwinConfig(participants=1, marker_noise_px=1e-9, flip_rate=0.0, marker_calibration_deg=0.0,
                        marker_calibration_m=0.0, camera_calibration_deg=0.0, camera_calibration_m=0.0)
-    assert _estimate_spread(exact, by_camera=False) < 1e-6
+    precision = 3e-5  # metres: 5e-6 rounding per coordinate and 1e-5 per quaternion component, on 0.3 m arms
+    assert _estimate_spread(exact, by_camera=False) < precision
     glued = dataclasses.replace(exact, marker_calibration_deg=1.0, marker_calibration_m=0.002)
     assert 0.002 < _estimate_spread(glued, by_camera=False) < 0.05
-    assert _estimate_spread(glued, by_camera=True) < 1e-6  # the same marker: its gluing error cancels
-    assert _estimate_spread(exact, by_camera=True) < 1e-6
+    assert _estimate_spread(glued, by_camera=True) < precision  # the same marker: its gluing error cancels
+    assert _estimate_spread(exact, by_camera=True) < precision
     rig = dataclasses.replace(exact, camera_calibration_deg=0.3, camera_calibration_m=0.003)
     assert 0.002 < _estimate_spread(rig, by_camera=True) < 0.05
 
