@@ -31,6 +31,14 @@ POOLED_F1_COLUMNS = {f"F1@{k} (pooled over videos)": k for k in F1_THRESHOLDS}
 :func:`~factorasm.evaluation.metrics.pooled_f1_at_k`): one number, no spread."""
 ROWS = ("assembly", "action")
 METRICS = ("accuracy", "edit", "overlap", "f1@10", "f1@25", "f1@50")
+REPORTED_DIGITS = 9
+"""Significant digits of the fitted parameters in ``per_video.csv``: a fit's last bits follow the
+machine's BLAS and SIMD kernels, so the report stops where every machine agrees."""
+
+
+def reported_parameters(parameters: Mapping[str, float]) -> dict[str, float]:
+    """``parameters`` rounded to :data:`REPORTED_DIGITS` significant digits, for the report."""
+    return {name: float(f"{value:.{REPORTED_DIGITS}g}") for name, value in parameters.items()}
 
 
 def result_record(fold: int, result: FoldResult) -> dict[str, object]:
@@ -93,7 +101,7 @@ def write_outputs(out: Path, records: Sequence[dict[str, object]], actions: Acti
     lines = [header]
     for r in records:
         lines.append([r["video"], r["fold"], f"{r['out_of_vocabulary']:.4f}", r["vocabulary_size"], r["w_obs"],
-                      json.dumps(r["parameters"]), f"{r['seconds']:.2f}"]
+                      json.dumps(reported_parameters(r["parameters"])), f"{r['seconds']:.2f}"]
                      + [f"{r['metrics'][row][metric]:.2f}" for row in ("assembly", "action") for metric in METRICS])
     atomic_write(out / "per_video.csv", csv_text(lines))
     step = 1.0 / frame_rate_hz if frame_rate_hz else 1.0  # runs written before records kept their times
