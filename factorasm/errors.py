@@ -15,7 +15,12 @@ def _choices(values: Iterable[object]) -> str:
 
 
 class FactorasmError(Exception):
-    """Base class of every error this library raises on purpose."""
+    """Base class of every error this library raises on purpose. An error built from other
+    arguments than its message keeps them in ``_arguments``, so that it pickles (it crosses
+    from a worker process to the caller intact)."""
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...], dict[str, object]]:
+        return type(self), getattr(self, "_arguments", self.args), self.__dict__
 
 
 class ModelFileError(FactorasmError, ValueError):
@@ -23,6 +28,7 @@ class ModelFileError(FactorasmError, ValueError):
 
     def __init__(self, path: object, key: str, problem: str) -> None:
         self.path, self.key, self.problem = path, key, problem
+        self._arguments = (path, key, problem)
         super().__init__(f"{path}: key '{key}': {problem}")
 
 
@@ -32,6 +38,7 @@ class FileFormatError(FactorasmError, ValueError):
 
     def __init__(self, path: object, line: int, field: str, problem: str) -> None:
         self.path, self.line, self.field, self.problem = path, line, field, problem
+        self._arguments = (path, line, field, problem)
         where = f", line {line}" if line else ""
         super().__init__(f"{path}{where}, field '{field}': {problem}")
 
@@ -52,7 +59,8 @@ class UnknownPartError(AssemblyError, KeyError):
     """A part name that the model does not define."""
 
     def __init__(self, part: str, model: str, valid: Iterable[str]) -> None:
-        self.part = part
+        valid = tuple(valid)
+        self.part, self._arguments = part, (part, model, tuple(valid))
         super().__init__(f"unknown part '{part}' in model '{model}'; valid parts: {_choices(valid)}")
 
     __str__ = Exception.__str__
@@ -62,7 +70,8 @@ class UnknownContactError(AssemblyError, KeyError):
     """A contact point name that the part's type does not define."""
 
     def __init__(self, part: str, contact: str, valid: Iterable[str]) -> None:
-        self.part, self.contact = part, contact
+        valid = tuple(valid)
+        self.part, self.contact, self._arguments = part, contact, (part, contact, valid)
         super().__init__(
             f"part '{part}' has no contact point '{contact}'; valid contacts: {_choices(valid)}"
         )
@@ -109,7 +118,7 @@ class FactorConfigError(FactorasmError, ValueError):
     (``parameter`` names it, where there is one)."""
 
     def __init__(self, problem: str, parameter: str | None = None) -> None:
-        self.parameter = parameter
+        self.parameter, self._arguments = parameter, (problem, parameter)
         super().__init__(problem)
 
 

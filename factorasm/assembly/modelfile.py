@@ -177,15 +177,25 @@ def _part_colors(reader: _Reader, value: Any, parts: Mapping[str, str]) -> dict[
 
 
 def _factor_specs(reader: _Reader, value: Any) -> dict[str, dict[str, Any]]:
-    """``[factors.NAME]`` tables of scalar parameters; the factor layer checks names and values."""
+    """``[factors.NAME]`` tables of parameters: numbers, strings, booleans, arrays of them, or
+    tables of those (a factor's nested settings, e.g. ``[factors.imu_connection.classifier]``);
+    the factor layer checks names and values."""
     specs = {}
     for name, parameters in reader.table(value, "factors").items():
         key = f"factors.{reader.name(name, f'factors.{name}')}"
-        for parameter, setting in reader.table(parameters, key).items():
-            if not isinstance(setting, (bool, int, float, str)):
-                raise reader.fail(f"{key}.{parameter}", f"must be a number, string or boolean, got {setting!r}")
+        _check_settings(reader, reader.table(parameters, key), key)
         specs[name] = dict(parameters)
     return specs
+
+
+def _check_settings(reader: _Reader, table: Mapping[str, Any], key: str) -> None:
+    for parameter, setting in table.items():
+        if isinstance(setting, dict):
+            _check_settings(reader, setting, f"{key}.{parameter}")
+        elif not (isinstance(setting, (bool, int, float, str)) or
+                  (isinstance(setting, list) and all(isinstance(v, (bool, int, float, str)) for v in setting))):
+            raise reader.fail(f"{key}.{parameter}", f"must be a number, string, boolean, an array of them or a "
+                                                    f"table, got {setting!r}")
 
 
 def _list_of_tables(reader: _Reader, value: Any, key: str) -> list[Mapping[str, Any]]:

@@ -20,13 +20,15 @@ from factorasm.cli import (
     bench,
     crossval_commands,
     data_commands,
+    imu_commands,
     options,
     pipeline_commands,
     segment_commands,
 )
 from factorasm.errors import FactorasmError
 
-GROUPS = (assembly_commands, data_commands, crossval_commands, pipeline_commands, segment_commands, bench)
+GROUPS = (assembly_commands, data_commands, crossval_commands, pipeline_commands, segment_commands, imu_commands,
+          bench)
 """The command groups, in the order ``factorasm --help`` lists their commands."""
 
 

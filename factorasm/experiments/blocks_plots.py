@@ -7,6 +7,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+from scipy.special import expit
 
 from factorasm.assembly import AssemblyState
 from factorasm.assembly.labels import state_sequence
@@ -79,3 +80,25 @@ def _describe(state: AssemblyState) -> str:
     """Short text of a state: its multi-block components, e.g. ``red_2x4+blue_2x2``."""
     groups = ["+".join(p.replace("_2x", ":") for p in c) for c in state.components if len(c) > 1]
     return "\n".join(textwrap.fill(g, 28) for g in groups) if groups else "(nothing joined)"
+
+
+def plot_connections(log_odds_file: str | Path, out: str | Path, max_pairs: int = 28) -> Path:
+    """Write a PNG of a video's connection classifier output (a ``train-imu`` run's
+    ``log_odds/VIDEO.npz``): one row per pair (up to ``max_pairs``), the calibrated probability
+    ``sigmoid(z')`` as a line over the true "same rigid body" intervals (shaded), invalid samples
+    left blank."""
+    pyplot = _pyplot()
+    with np.load(log_odds_file) as stored:
+        times, pairs, z = stored["times"], stored["pairs"], stored["log_odds"]
+        valid, truth = stored["valid"], stored["truth"]
+    shown = min(len(pairs), max_pairs)
+    figure, axes = pyplot.subplots(shown, 1, figsize=(12, 0.45 * shown + 1), sharex=True, squeeze=False)
+    for p, axis in enumerate(axes[:, 0]):
+        axis.fill_between(times, 0, 1, where=truth[p], color="#b8d8b8", step="mid", linewidth=0)
+        axis.plot(times, np.where(valid[p], expit(z[p]), np.nan), color="#1f4e9e", linewidth=0.8)
+        axis.set_ylim(-0.05, 1.05)
+        axis.set_yticks([])
+        axis.set_ylabel(f"{pairs[p][0]}\n{pairs[p][1]}", rotation=0, ha="right", va="center", fontsize=6)
+    axes[-1, 0].set_xlabel("time (s); line: predicted P(same rigid body); shade: true")
+    figure.suptitle(f"{Path(log_odds_file).stem}: connection classifier against the labels")
+    return _save(figure, out)

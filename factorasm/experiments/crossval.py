@@ -52,6 +52,7 @@ from factorasm.experiments.outputs import (
     summary_table,
     write_outputs,
 )
+from factorasm.experiments.run_folders import record_run_config
 from factorasm.pipelines.grid import grid_edge_warning
 from factorasm.pipelines.protocol import FoldResult, FoldSettings, VideoData, run_fold
 from factorasm.factors.base import Factor, factors_from_model
@@ -90,7 +91,7 @@ def run_crossval(plan: CrossvalPlan, out: str | Path, executor: Executor, resume
     dataset = cached_dataset(plan.data, plan.model)
     factor = _factor(plan.model, dataset, plan.factor_name)
     groups = fold_groups([v.name for v in dataset.videos], plan.folds, plan.fold_seed)
-    _claim(out, _config(plan, dataset, factor, groups), resume)
+    record_run_config(out, _config(plan, dataset, factor, groups), resume, CrossvalError)
     pending = [k for k in range(len(groups)) if not (out / "folds" / f"fold_{k:02d}.json").exists()]
     progress(f"{out}: {counted(len(groups), 'fold')}, {len(pending)} to run")
     if pending:
@@ -179,24 +180,6 @@ def _config(plan: CrossvalPlan, dataset: Dataset, factor: Factor, groups: list[l
         "factor": factor.name, "factor_parameters": factor.parameters(), "folds": groups,
         "settings": dataclasses.asdict(plan.settings), "versions": library_versions(),
     }
-
-
-def _claim(out: Path, config: dict[str, object], resume: bool) -> None:
-    """Create ``out`` for this config, or check that its earlier run had the same one."""
-    path = out / "config.json"
-    config = json.loads(json.dumps(config, default=str))  # as it reads back
-    if path.exists():
-        earlier = json.loads(path.read_text())
-        same = {k: v for k, v in earlier.items() if k != "versions"} == {k: v for k, v in config.items() if k != "versions"}
-        if not resume:
-            raise CrossvalError(f"{out} already holds a run; pass --resume to finish it, --overwrite to replace it, "
-                                f"or choose another --out")
-        if not same:
-            changed = sorted(k for k in config if k != "versions" and earlier.get(k) != config[k])
-            raise CrossvalError(f"{out} holds a run with another configuration (differs in: {', '.join(changed)}); "
-                                f"pass --overwrite to replace it, or choose another --out")
-    (out / "folds").mkdir(parents=True, exist_ok=True)
-    atomic_write(path, json.dumps(config, indent=1, default=str))
 
 
 def _check_candidates(out: Path, candidates: StateVocabulary, finished: bool) -> None:

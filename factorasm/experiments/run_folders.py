@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from factorasm.errors import FactorasmError
+from factorasm.files import atomic_write
 
 DEFAULT_RUNS = Path("runs")
 """The folder, relative to the current one, under which commands put their default output
@@ -160,3 +161,23 @@ def _refuse_overlap(path: Path, inputs: Sequence[str | Path], option: str) -> No
         if out == read or read in out.parents or out in read.parents:
             raise OutputFolderError(f"{option} {path} overlaps {folder}, which this command reads: writing there "
                                     f"could replace its input; choose another {option}")
+
+
+def record_run_config(out: Path, config: dict[str, object], resume: bool, error: type[FactorasmError],
+                      what: str = "a run") -> None:
+    """Create ``out`` with ``out/config.json`` for this ``config`` (and ``out/folds/``), or, on
+    ``resume``, check that the run already there had the same one (all but ``versions``).
+    Refusals raise ``error`` naming the keys that differ."""
+    path = out / "config.json"
+    config = json.loads(json.dumps(config, default=str))  # as it reads back
+    if path.exists():
+        earlier = json.loads(path.read_text())
+        if not resume:
+            raise error(f"{out} already holds {what}; pass --resume to finish it, --overwrite to replace it, "
+                        f"or choose another --out")
+        changed = sorted(k for k in {*config, *earlier} if k != "versions" and earlier.get(k) != config.get(k))
+        if changed:
+            raise error(f"{out} holds {what} with another configuration (differs in: {', '.join(changed)}); "
+                        f"pass --overwrite to replace it, or choose another --out")
+    (out / "folds").mkdir(parents=True, exist_ok=True)
+    atomic_write(path, json.dumps(config, indent=1, default=str))

@@ -1,8 +1,9 @@
 """Observation factors: per-frame log-scores of hypothesised assembly states."""
 
 from factorasm.factors.base import FACTORS, Factor, factors_from_model, make_factor, register_factor
+from factorasm.factors.imu.factor import ImuConnectionFactor
 from factorasm.factors.pairwise import PairwiseTranslationFactor
 from factorasm.factors.pose_graph import PoseGraphFactor
 
-__all__ = ["FACTORS", "Factor", "PairwiseTranslationFactor", "PoseGraphFactor", "factors_from_model", "make_factor",
+__all__ = ["FACTORS", "Factor", "ImuConnectionFactor", "PairwiseTranslationFactor", "PoseGraphFactor", "factors_from_model", "make_factor",
            "register_factor"]

@@ -55,7 +55,12 @@ def test_model_file_factors_and_their_errors(chair, tmp_path):
         ("[factors.nope]\nx = 1\n", "key 'factors.nope': unknown factor 'nope'; registered:"),
         ("[factors.pose_graph]\nsigma = 1.0\n", "key 'factors.pose_graph.sigma': factor 'pose_graph' has no parameter 'sigma'"),
         ("[factors.pose_graph]\njoints = 'hinged'\n", "key 'factors.pose_graph.joints': joints must be one of"),
-        ("[factors.pose_graph]\nsigma_rot_deg = [1, 2]\n", "key 'factors.pose_graph.sigma_rot_deg': must be a number"),
+        ("[factors.pose_graph]\nsigma_rot_deg = [1, 2]\n",
+         "key 'factors.pose_graph.sigma_rot_deg': sigma_rot_deg must be a finite number > 0, got [1, 2]"),
+        ("[factors.pose_graph]\nsigma_rot_deg = [[1], 2]\n",
+         "key 'factors.pose_graph.sigma_rot_deg': must be a number, string, boolean, an array of them or a table"),
+        ("[factors.pose_graph.nested]\ndeeper = [{a = 1}]\n",
+         "key 'factors.pose_graph.nested.deeper': must be a number, string, boolean, an array of them or a table"),
     ):
         path = tmp_path / "m.toml"
         path.write_text(raw.split("# ---------------------------------------------------------------- observation")[0]

@@ -1,0 +1,147 @@
+"""``train-imu`` and the IMU-only row on a small blocks twin: the run's files, out-of-fold odds
+(with a control that the audit catches a leak), resuming after a crash, and the command line."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from factorasm.cli.main import main
+from factorasm.errors import FactorasmError
+from factorasm.experiments.imu_assembly import imu_only_rows
+from factorasm.experiments.imu_connections import ImuPlan, ImuRunError, audit_out_of_fold, train_imu
+from factorasm.factors.imu.features import FeatureSpec
+
+TINY = {"channels": [4, 4], "kernel_size": 5, "dropout": 0.0}
+QUICK = {"epochs": 2, "pairs_per_epoch": 3, "validation_pairs": 4}
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory):
+    from factorasm.experiments.simulate import simulate_twin
+
+    root = tmp_path_factory.mktemp("imu") / "twin"
+    simulate_twin("duplo-blocks", root, seed=5, knobs={"videos": "4", "keyframed_videos": "2", "stored_rate_hz": "0.05"},
+                  small=True, workers=1, bar=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def run(twin, tmp_path_factory):
+    out = tmp_path_factory.mktemp("imu_run") / "run"
+    plan = ImuPlan(twin, folds=2, seed=3, features=FeatureSpec(rate_hz=10.0), tcn=TINY, training=QUICK)
+    rows = train_imu(plan, out, plots=True)
+    return plan, out, rows
+
+
+def test_a_run_writes_the_paper_table_every_videos_odds_and_each_folds_classifier(run, twin) -> None:
+    _, out, rows = run
+    with (out / "summary.csv").open(newline="") as handle:
+        table = list(csv.reader(handle))
+    assert table[0] == ["name", "Accuracy", "Precision", "Recall", "F1"]
+    assert [r[0] for r in table[1:]] == ["TCN (magnitudes, ours)", "speed agreement (training-free)", "TCN (paper)"]
+    assert table[3][1:] == ["92.8+/-1.5", "87.1+/-3.1", "93.6+/-1.8", "90.2+/-1.6"]
+    assert all("+/-" in cell for cell in table[1][1:2] + table[2][1:2])
+    videos = sorted(p.name for p in twin.iterdir() if p.is_dir() and p.name.startswith("v"))
+    assert sorted(p.stem for p in (out / "log_odds").glob("*.npz")) == videos
+    with np.load(out / "log_odds" / f"{videos[0]}.npz") as stored:
+        assert stored["log_odds"].shape == stored["truth"].shape == (28, len(stored["times"]))
+    assert sorted(p.name for p in (out / "folds").iterdir()) == ["fold_0", "fold_1"]
+    assert len(list((out / "plots").glob("*.png"))) == 2
+    assert audit_out_of_fold(out) == {"folds": 2, "videos": 4}
+
+
+def test_the_audit_catches_a_classifier_that_trained_on_its_test_video(run, tmp_path) -> None:
+    import shutil
+
+    _, out, _ = run
+    copy = tmp_path / "run"
+    shutil.copytree(out, copy)
+    record = json.loads((copy / "folds" / "fold_0" / "metrics.json").read_text())
+    path = copy / "folds" / "fold_0" / "classifier.pt"
+    payload = torch.load(path, weights_only=True)
+    payload["training"]["train_videos"].append(record["test"][0])  # the mutant: a leak
+    torch.save(payload, path)
+    with pytest.raises(ImuRunError, match=f"fold_0's classifier trained on its test video '{record['test'][0]}'"):
+        audit_out_of_fold(copy)
+
+
+def test_training_reads_only_the_folds_training_videos(twin, tmp_path, monkeypatch) -> None:
+    """What train_classifier was handed, per fold, against the fold's test videos."""
+    import factorasm.factors.imu.training as training
+
+    handed, real = [], training.train_classifier
+
+    def spy(train, validation, *args, **kwargs):
+        handed.append({v.name for v in train} | {v.name for v in validation})
+        return real(train, validation, *args, **kwargs)
+
+    monkeypatch.setattr(training, "train_classifier", spy)
+    plan = ImuPlan(twin, folds=2, seed=3, features=FeatureSpec(rate_hz=10.0), tcn=TINY, training={**QUICK, "epochs": 1})
+    train_imu(plan, tmp_path / "run", plots=False)
+    tests = [set(json.loads((tmp_path / "run" / "folds" / f"fold_{k}" / "metrics.json").read_text())["test"])
+             for k in range(2)]
+    assert len(handed) == 2 and all(not (seen & test) for seen, test in zip(handed, tests))
+    assert all(seen | test == handed[0] | tests[0] for seen, test in zip(handed, tests))  # and everything else
+
+
+def test_a_crashed_run_resumes_keeping_its_finished_folds(run, tmp_path) -> None:
+    import shutil
+
+    plan, out, rows = run
+    copy = tmp_path / "run"
+    shutil.copytree(out, copy)
+    kept = (copy / "folds" / "fold_0" / "classifier.pt").read_bytes()
+    (copy / "folds" / "fold_1" / "metrics.json").unlink()  # fold 1 never finished
+    with pytest.raises(ImuRunError, match="already holds a train-imu run; pass --resume"):
+        train_imu(plan, copy, plots=False)
+    again = train_imu(plan, copy, resume=True, plots=False)
+    assert (copy / "folds" / "fold_0" / "classifier.pt").read_bytes() == kept
+    assert again == rows  # seeded: the redone fold is the same fold
+    other = ImuPlan(plan.data, folds=2, seed=4, features=plan.features, tcn=TINY, training=QUICK)
+    with pytest.raises(ImuRunError, match=r"another configuration \(differs in: seed\)"):
+        train_imu(other, copy, resume=True, plots=False)
+
+
+def test_the_imu_only_rows_score_every_segment_from_out_of_fold_odds(run, twin, tmp_path) -> None:
+    import shutil
+
+    _, out, _ = run
+    names = sorted(p.stem for p in (out / "log_odds").glob("*.npz"))
+    rows = imu_only_rows(twin, out, videos=names)
+    assert [r["name"] for r in rows][-1] == "IMU only (paper)" and rows[-1]["edit"] == "40.3+/-18.1"
+    for row in rows[:-1]:
+        assert row["videos"] == names and len(row["per_video"]) == 4
+        assert all(0.0 <= e <= 100.0 for e in row["per_video"])
+    with pytest.raises(ImuRunError, match="no finished folds"):
+        imu_only_rows(twin, tmp_path / "nothing", videos=names)
+    shutil.copytree(out, tmp_path / "run")
+    (tmp_path / "run" / "log_odds" / f"{names[1]}.npz").unlink()
+    with pytest.raises(FactorasmError, match=f"no out-of-fold connection odds for video '{names[1]}'"):
+        imu_only_rows(twin, tmp_path / "run", videos=names)
+
+
+def test_the_command_line_trains_and_prints_the_table(twin, tmp_path, capsys) -> None:
+    out = tmp_path / "cli"
+    code = main(["train-imu", str(twin), "--out", str(out), "--folds", "2", "--epochs", "1", "--rate-hz", "10",
+                 "--inputs", "relative", "--no-plots", "--model", str(_tiny_model(tmp_path))])
+    printed = capsys.readouterr().out
+    assert code == 0 and "TCN (relative, ours)" in printed and "speed agreement (training-free)" in printed
+    assert json.loads((out / "config.json").read_text())["features"]["inputs"] == "relative"
+    assert main(["train-imu", str(twin), "--out", str(twin)]) == 2  # the output may not be the data
+    assert f"--out {twin} overlaps {twin}, which this command reads" in capsys.readouterr().err
+
+
+def _tiny_model(tmp_path):
+    """models/duplo_blocks.toml with a tiny network in its classifier recipe."""
+    from factorasm.assembly.modelfile import resolve_model_path
+
+    text = resolve_model_path("duplo_blocks").read_text().replace("channels = [8, 8, 16, 16, 32, 32]", "channels = [4, 4]") \
+        .replace("kernel_size = 25", "kernel_size = 5")
+    path = tmp_path / "duplo_blocks.toml"
+    path.write_text(text)
+    return path

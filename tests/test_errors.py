@@ -1,0 +1,47 @@
+"""Every library error crosses a process boundary intact: a worker's error reaches the caller
+as the same type, message and fields (an error that does not unpickle breaks a process pool
+with an unrelated message instead)."""
+
+from __future__ import annotations
+
+import inspect
+import pickle
+
+import factorasm.errors as errors
+
+
+def _instances():
+    yield errors.ModelFileError("models/m.toml", "factors.x.weight", "must be > 0")
+    yield errors.FileFormatError("labels.csv", 3, "start", "not a number")
+    yield errors.UnknownPartError("leg", "chair", iter(["seat", "back"]))
+    yield errors.UnknownContactError("leg", "c9", iter(["c1", "c2"]))
+    yield errors.FactorConfigError("weight must be > 0", "weight")
+    yield errors.FactorasmError("plain")
+
+
+def test_errors_with_their_own_arguments_pickle_to_the_same_error():
+    for error in _instances():
+        back = pickle.loads(pickle.dumps(error))
+        assert type(back) is type(error) and str(back) == str(error) and vars(back) == vars(error)
+
+
+def test_every_error_class_with_its_own_init_is_covered():
+    covered = {type(e) for e in _instances()}
+    own_init = {cls for _, cls in inspect.getmembers(errors, inspect.isclass)
+                if issubclass(cls, errors.FactorasmError) and "__init__" in vars(cls)}
+    assert own_init <= covered, sorted(c.__name__ for c in own_init - covered)
+
+
+class Bare(Exception):
+    """What ModelFileError was: a custom ``__init__`` and no ``__reduce__``."""
+
+    def __init__(self, path, key):
+        super().__init__(f"{path}: {key}")
+
+
+def test_the_control_an_error_without_its_arguments_does_not_unpickle():
+    try:
+        pickle.loads(pickle.dumps(Bare("p", "k")))
+    except TypeError:
+        return
+    raise AssertionError("the control unpickled; the test above proves nothing")
