@@ -25,6 +25,7 @@ BENCHMARKS = {
     "identify": "how often each factor ranks a twin frame's true state first",
     "crossval": "the full 18-fold run on 1 and 2 local workers and a 2-worker Dask LocalCluster",
     "simulate": "time and disk of the DUPLO blocks twin, per video and in all, and the renderer's costs",
+    "imu": "the IMU connection classifier: training time per epoch, inference pair-samples/s, the 5-fold wall time",
 }
 """Each benchmark (a module of ``benchmarks/``) and what it measures."""
 REFERENCE_SIZES = ((1000, 30, 30), (300, 100, 100))
@@ -52,6 +53,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     bench.add_argument("--videos", type=int, default=None,
                        help="simulate: videos to generate (default: the default twin's 145)")
     options.workers_option(bench, what="simulate: generating processes")
+    bench.add_argument("--data", type=Path, default=None,
+                       help="imu: a blocks dataset folder (default: the cached default twin of --seed)")
+    bench.add_argument("--full", action="store_true", help="imu: also run the whole 5-fold train-imu and time it")
     options.json_option(bench)
     bench.set_defaults(run=_bench)
 
@@ -130,6 +134,8 @@ def _bench(args: argparse.Namespace) -> int:
         result = bench.bench_crossval(model, args.seed)
     elif args.name == "simulate":
         result = bench.bench_simulate(args.seed, args.videos, args.workers, args.repeats)
+    elif args.name == "imu":
+        result = bench.bench_imu(args.seed, args.data, args.repeats, args.full)
     elif args.name == "identify":
         result = bench.identification_report(model, args.seed, frames=args.frames or 600,
                                              max_actions=args.max_actions)

@@ -45,7 +45,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                     "segment's state is the vocabulary state the imu_connection factor scores highest; edit score "
                     "of the assembly states, mean +/- std over videos.")
     options.data_argument(rows, "the blocks dataset folder train-imu ran on")
-    rows.add_argument("--run", type=Path, required=True, help="a train-imu --out folder")
+    rows.add_argument("--run", type=Path, required=True, dest="run_folder", help="a train-imu --out folder")
     options.json_option(rows)
     rows.set_defaults(run=_imu_assembly)
 
@@ -80,9 +80,9 @@ def _train_imu(args: argparse.Namespace) -> int:
 def _imu_assembly(args: argparse.Namespace) -> int:
     from factorasm.experiments.imu_assembly import imu_only_rows
 
-    if not (args.run / "config.json").is_file():
-        raise FactorasmError(f"--run {args.run}: not a train-imu run folder (no config.json)")
-    rows = imu_only_rows(args.data, args.run)
+    if not (args.run_folder / "config.json").is_file():
+        raise FactorasmError(f"--run {args.run_folder}: not a train-imu run folder (no config.json)")
+    rows = imu_only_rows(args.data, args.run_folder)
     if args.json:
         print(json.dumps(rows))
     else:

@@ -125,6 +125,15 @@ def test_the_imu_only_rows_score_every_segment_from_out_of_fold_odds(run, twin, 
         imu_only_rows(twin, tmp_path / "run", videos=names)
 
 
+def test_the_command_line_prints_the_imu_only_rows(run, twin, capsys) -> None:
+    _, out, _ = run
+    assert main(["imu-assembly", str(twin), "--run", str(out), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert rows[0]["name"] == "TCN, inner product (the paper's score)" and len(rows[0]["per_video"]) == 2  # keyframed
+    assert main(["imu-assembly", str(twin), "--run", str(twin)]) == 2
+    assert f"--run {twin}: not a train-imu run folder" in capsys.readouterr().err
+
+
 def test_the_command_line_trains_and_prints_the_table(twin, tmp_path, capsys) -> None:
     out = tmp_path / "cli"
     code = main(["train-imu", str(twin), "--out", str(out), "--folds", "2", "--epochs", "1", "--rate-hz", "10",
@@ -145,3 +154,12 @@ def _tiny_model(tmp_path):
     path = tmp_path / "duplo_blocks.toml"
     path.write_text(text)
     return path
+
+
+def test_bench_imu_times_an_epoch_and_a_videos_inference(twin, capsys) -> None:
+    assert main(["bench", "imu", "--data", str(twin), "--repeats", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["benchmark"] == "imu" and result["videos"] == 4
+    assert result["tcn"]["channels"] == [8, 8, 16, 16, 32, 32] and result["training"]["epochs"] == 15
+    assert result["epoch_s"]["best"] > 0 and result["inference"]["pairs"] == 28
+    assert result["five_fold_training_estimate_s"] == pytest.approx(75 * result["epoch_s"]["best"], rel=1e-3)

@@ -1,0 +1,86 @@
+"""``factorasm bench imu``: the connection classifier's costs on a blocks dataset.
+
+On ``data`` (a blocks dataset folder; default the cached default twin of ``seed``), with the
+classifier recipe of ``models/duplo_blocks.toml`` (the paper's network, 10 Hz magnitudes,
+15 epochs of 4 pairs per training video):
+
+- ``prepare_s_per_video``: one video's IMU tables onto the clock, its 28 pairs' inputs and truth;
+- ``epoch_s``: one training epoch (and its validation pass) at a 5-fold split's size: the
+  training videos of fold 0 less the 25 % validation share (best and median of ``repeats``);
+- ``inference``: a video's 28 pairs through the network (seconds, and pair-samples per second);
+- ``five_fold_training_estimate_s``: ``5 x epochs x epoch_s`` (best), the training wall time a
+  ``train-imu`` run needs; with ``full``, the run itself into a scratch folder
+  (``five_fold_training_wall_s``, the sum of its folds' training times, and the whole run's).
+
+Torch runs on ``torch.get_num_threads()`` threads (reported). Targets (issue 22): the 5-fold
+training under 15 minutes on the 2-core machine; a video's 28 pairs well under a second.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from benchmarks.timing import interleaved, rounded
+from factorasm.assembly import load_model
+from factorasm.data.format.dataset import load_dataset
+from factorasm.experiments.crossval import fold_groups
+from factorasm.experiments.imu_connections import ImuPlan, prepare_video, train_imu
+from factorasm.factors import make_factor
+from factorasm.factors.imu.features import FeatureSpec
+from factorasm.factors.imu.tcn import TcnConfig
+from factorasm.factors.imu.training import TrainSettings, train_classifier
+
+
+def bench_imu(seed: int = 0, data: str | Path | None = None, repeats: int = 3, full: bool = False) -> dict[str, object]:
+    """The figures of the module docstring as one JSON-ready dict."""
+    if data is None:
+        from factorasm.twins import cached_blocks_twin
+
+        data = cached_blocks_twin(seed)
+    recipe = make_factor("imu_connection", load_model("duplo_blocks").factor_specs["imu_connection"]).classifier
+    features = FeatureSpec(**{k: recipe[k] for k in ("inputs", "rate_hz", "window_s") if k in recipe})
+    config = TcnConfig.from_mapping({**recipe.get("tcn", {}), "inputs": features.channels})
+    settings = TrainSettings(**recipe.get("training", {}))
+    dataset = load_dataset(data)
+    names = [v.name for v in dataset.videos]
+    start = time.perf_counter()
+    prepared = {v.name: prepare_video(dataset, v, features) for v in dataset.videos}
+    prepare_s = (time.perf_counter() - start) / len(names)
+    test = set(fold_groups(names, str(min(5, len(names))), 0)[0])
+    rest = [n for n in names if n not in test]
+    held = round(0.25 * len(rest))
+    train = [prepared[n].labelled for n in rest[held:]]
+    validation = [prepared[n].labelled for n in rest[:held]]
+    one_epoch = TrainSettings(**{**settings.__dict__, "epochs": 1})
+    classifier = train_classifier(train, validation, dataset.imu.parts, features, config, one_epoch, progress=False)
+    video = prepared[sorted(test)[0]].labelled.features
+    timings, _ = interleaved({
+        "epoch": lambda: train_classifier(train, validation, dataset.imu.parts, features, config, one_epoch,
+                                          progress=False),
+        "inference": lambda: classifier.logits(video)}, repeats=repeats)
+    pair_samples = video.inputs.shape[0] * video.inputs.shape[2]
+    result: dict[str, object] = {
+        "benchmark": "imu", "data": str(data), "videos": len(names), "torch_threads": torch.get_num_threads(),
+        "features": features.__dict__, "tcn": config.as_dict(), "training": settings.__dict__,
+        "prepare_s_per_video": rounded(prepare_s),
+        "epoch_s": {"best": rounded(timings["epoch"].best), "median": rounded(timings["epoch"].median),
+                    "train_videos": len(train), "validation_videos": len(validation)},
+        "inference": {"pairs": video.inputs.shape[0], "samples_per_pair": video.inputs.shape[2],
+                      "best_s": rounded(timings["inference"].best), "median_s": rounded(timings["inference"].median),
+                      "pair_samples_per_s": rounded(timings["inference"].rate(pair_samples)["best"])},
+        "five_fold_training_estimate_s": rounded(5 * settings.epochs * timings["epoch"].best),
+        "targets": {"five_fold_training_s": 900, "inference_s_per_video": 1.0}}
+    if full:
+        with tempfile.TemporaryDirectory() as scratch:
+            began = time.perf_counter()
+            train_imu(ImuPlan(Path(data), features=features, tcn=recipe.get("tcn", {}),
+                              training=recipe.get("training", {})), Path(scratch) / "run", plots=False)
+            result["five_fold_run_wall_s"] = rounded(time.perf_counter() - began)
+            folds = [json.loads(p.read_text()) for p in sorted((Path(scratch) / "run" / "folds").glob("*/metrics.json"))]
+            result["five_fold_training_wall_s"] = rounded(sum(f["seconds"] for f in folds))
+    return result
