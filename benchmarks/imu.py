@@ -5,11 +5,13 @@ classifier recipe of ``models/duplo_blocks.toml`` (the paper's network, 10 Hz ma
 15 epochs of 4 pairs per training video):
 
 - ``prepare_s_per_video``: one video's IMU tables onto the clock, its 28 pairs' inputs and truth;
-- ``epoch_s``: one training epoch (and its validation pass) at a 5-fold split's size: the
-  training videos of fold 0 less the 25 % validation share (best and median of ``repeats``);
+- ``epoch_s``: a one-epoch training at a 5-fold split's size (the training videos of fold 0
+  less the 25 % validation share; best and median of ``repeats``): the epoch, its validation
+  pass, and the one-off costs of a training (network set-up, the calibration's pass over every
+  validation pair), so ``5 x epochs x epoch_s`` is an upper bound;
 - ``inference``: a video's 28 pairs through the network (seconds, and pair-samples per second);
-- ``five_fold_training_estimate_s``: ``5 x epochs x epoch_s`` (best), the training wall time a
-  ``train-imu`` run needs; with ``full``, the run itself into a scratch folder
+- ``five_fold_training_estimate_s``: ``5 x epochs x epoch_s`` (best), at most the training wall
+  time a ``train-imu`` run needs; with ``full``, the run itself into a scratch folder
   (``five_fold_training_wall_s``, the sum of its folds' training times, and the whole run's).
 
 Torch runs on ``torch.get_num_threads()`` threads (reported). Targets (issue 22): the 5-fold

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 import pytest
 
@@ -139,3 +140,28 @@ def test_the_readme_seed_table_is_the_recorded_seeds_csv():
         shown[cell] = [c.strip("*").replace(" ± ", "+/-", 1).replace(" (", " (+/-") for c in cells]
         assert record[cell]["seeds"] == "5"
     assert shown == {cell: [record[cell][c] for c in SEED_COLUMNS] for cell in record}
+
+
+IMU_RECORDS = ROOT / "benchmarks" / "results" / "imu_connections"
+
+
+def test_the_readme_connection_table_is_the_recorded_runs_summary():
+    """The IMU section's table (header 'connection classifier'): its seed-0 rows are
+    seed0_magnitudes/summary.csv, its seed-1 rows seed1_magnitudes/summary.csv."""
+    found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0][0] == "connection classifier"]
+    assert len(found) == 1
+    table = as_summary(found[0])
+    seed0, seed1 = (csv_summary(IMU_RECORDS / f"seed{k}_magnitudes" / "summary.csv") for k in (0, 1))
+    columns = {"Accuracy": "Accuracy", "Precision": "Precision", "Recall": "Recall", "F1": "F1"}
+    for name in ("TCN (magnitudes, ours)", "speed agreement (training-free)", "TCN (paper)"):
+        assert table[name] == {c: seed0[name][c] for c in columns}
+    assert table["*seed 1, no setting chosen on it:* TCN (magnitudes)"] == seed1["TCN (magnitudes, ours)"]
+    assert table["*seed 1:* speed agreement"] == seed1["speed agreement (training-free)"]
+
+
+def test_the_readme_imu_only_rows_are_the_recorded_rows():
+    found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0] == ["IMU only", "assembly edit"]]
+    assert len(found) == 1
+    readme = [cell.replace(" ± ", "+/-") for _, cell in found[0][1:]]
+    recorded = json.loads((IMU_RECORDS / "seed0_magnitudes" / "imu_assembly.json").read_text())
+    assert readme == [row["edit"] for row in recorded]

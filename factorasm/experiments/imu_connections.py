@@ -22,14 +22,14 @@ A run's folder (``OUT``)::
                               training-free detector and the paper's figures
     plots/VIDEO.png           each fold's first test video: predicted probability against truth
 
-Metrics pool every valid sample of every pair of a fold's test videos (the paper does not say
-how it pools; per fold, then mean +/- std over folds, as its +/-); a metric a fold leaves
-undefined (precision with nothing predicted connected) is averaged over the other folds, and
-the cell says over how many. The detector
-(:func:`~factorasm.factors.imu.connections.speed_agreement`) runs at the IMU rate and is
-compared at the classifier's samples: its decision over each block of ``m`` IMU samples is the
-majority. A fold whose ``metrics.json`` exists is kept on ``resume``: a crashed run loses only
-the fold it was in.
+The TCN decides *connected* where its calibrated probability exceeds one half. Metrics pool
+every valid sample of every pair of a fold's test videos (the paper does not say how it pools),
+per fold, then mean +/- std over the folds, as its +/-. A metric a fold leaves undefined
+(precision with nothing predicted connected) is averaged over the other folds, and the cell
+says over how many. The detector (:func:`~factorasm.factors.imu.connections.speed_agreement`)
+runs at the IMU rate and is compared at the classifier's samples: its decision over each block
+of ``m`` IMU samples is the majority. A fold whose ``metrics.json`` exists is kept on
+``resume``: a crashed run loses only the fold it was in.
 """
 
 from __future__ import annotations
@@ -153,12 +153,15 @@ def train_imu(plan: ImuPlan, out: str | Path, resume: bool = False, plots: bool 
         seconds = time.perf_counter() - started
         folder.mkdir(parents=True, exist_ok=True)
         save_classifier(classifier, folder / "classifier.pt")
+        decided = {}
         for name in test:
-            _write_log_odds(out / "log_odds" / f"{name}.npz", prepared[name], classifier.logits(prepared[name].labelled.features),
-                            classifier.calibration)
+            logits = classifier.logits(prepared[name].labelled.features)
+            log_odds = classifier.calibration.scale * logits + classifier.calibration.shift
+            _write_log_odds(out / "log_odds" / f"{name}.npz", prepared[name], logits, log_odds)
+            decided[name] = log_odds > 0
         record = {"fold": fold, "test": test, "train": train, "validation": validation, "seconds": seconds,
                   "chosen_epoch": classifier.training["chosen_epoch"],
-                  "tcn": _pooled([(np.load(out / "log_odds" / f"{n}.npz")["log_odds"] > 0, prepared[n]) for n in test]),
+                  "tcn": _pooled([(decided[n], prepared[n]) for n in test]),
                   "baseline": _pooled([(prepared[n].baseline, prepared[n]) for n in test])}
         if plots:
             from factorasm.experiments.blocks_plots import plot_connections
@@ -201,12 +204,12 @@ def _pooled(items: Sequence[tuple[NDArray[np.bool_], VideoPairs]]) -> dict[str, 
     return {k: float(value) for k, value in connection_metrics(decided, truth).items()}
 
 
-def _write_log_odds(path: Path, video: VideoPairs, logits: np.ndarray, calibration: object) -> None:
+def _write_log_odds(path: Path, video: VideoPairs, logits: np.ndarray, log_odds: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     features = video.labelled.features
     partial = path.with_name(path.stem + ".partial.npz")
     np.savez_compressed(partial, times=features.times, pairs=np.array(features.pairs, dtype=str), logits=logits,
-                        log_odds=calibration.scale * logits + calibration.shift, valid=features.valid,
+                        log_odds=log_odds, valid=features.valid,
                         truth=video.labelled.truth, baseline=video.baseline)
     partial.replace(path)
 

@@ -25,6 +25,7 @@ COMMANDS = {  # name: (argv before the folder, the folder's option, whether the 
     "segment --save": (["segment", *SCORES], "--save", False),
     "segment --pipeline": (["segment", *SCORES[:3], "--pipeline", str(SAVED / "segmenter")], "--out", False),
     "calibrate": (["calibrate", "ikea-chair"], "--out", True),
+    "train-imu": (["train-imu", DATA], "--out", True),
 }
 
 

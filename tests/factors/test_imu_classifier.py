@@ -251,3 +251,16 @@ def test_bad_connection_observations_raise_typed_errors() -> None:
         make_factor("imu_connection", {"form": "cosine"})
     with pytest.raises(FactorConfigError, match="classifier has no setting 'layers'"):
         make_factor("imu_connection", {"classifier": {"layers": 3}})
+
+
+def test_observations_move_to_a_frame_grid_by_the_nearest_sample() -> None:
+    from factorasm.factors.imu.factor import on_frames
+
+    samples = np.arange(10) * 0.1  # 10 Hz
+    observations = ConnectionObservations.create([("a", "b")], np.arange(10.0)[:, None])
+    frames = np.array([-0.5, 0.0, 0.04, 0.06, 0.333, 0.95, 1.2])  # 30 Hz-ish frames, two outside
+    moved = on_frames(observations, samples, frames)
+    np.testing.assert_array_equal(moved.valid[:, 0], [False, True, True, True, True, True, False])
+    np.testing.assert_array_equal(moved.log_odds[moved.valid[:, 0], 0], [0.0, 0.0, 1.0, 3.0, 9.0])
+    with pytest.raises(FactorConfigError, match="sample times must be"):
+        on_frames(observations, samples[::-1], frames)

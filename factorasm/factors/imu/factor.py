@@ -126,3 +126,20 @@ class ImuConnectionFactor(Factor):
         else:
             per_partition = (log_expit(z) * valid) @ together + (log_expit(-z) * valid) @ (1 - together)
         return per_partition[:, columns]
+
+
+def on_frames(observations: ConnectionObservations, sample_times: Array, frame_times: Array) -> ConnectionObservations:
+    """The observations at each of ``frame_times`` (T_f,): the nearest classifier sample of
+    ``sample_times`` (T,) (increasing), invalid where that sample is invalid or lies more than
+    half a sample period away (a frame outside the IMU recording)."""
+    samples, frames = np.asarray(sample_times, dtype=np.float64), np.asarray(frame_times, dtype=np.float64)
+    if samples.shape != (observations.num_frames,) or (np.diff(samples) <= 0).any():
+        raise FactorConfigError(f"sample times must be ({observations.num_frames},) and increasing, got shape "
+                                f"{samples.shape}")
+    period = float(np.median(np.diff(samples))) if len(samples) > 1 else np.inf
+    after = np.clip(np.searchsorted(samples, frames), 1, max(len(samples) - 1, 1))
+    nearest = np.where(np.abs(samples[after - 1] - frames) <= np.abs(samples[np.minimum(after, len(samples) - 1)] - frames),
+                       after - 1, np.minimum(after, len(samples) - 1))
+    near = np.abs(samples[nearest] - frames) <= period / 2 + 1e-9
+    return ConnectionObservations(observations.pairs, observations.log_odds[nearest] * near[:, None],
+                                  observations.valid[nearest] & near[:, None])
