@@ -47,7 +47,7 @@ def bench_imu(seed: int = 0, data: str | Path | None = None, repeats: int = 3, f
     recipe = make_factor("imu_connection", load_model("duplo_blocks").factor_specs["imu_connection"]).classifier
     features = FeatureSpec(**{k: recipe[k] for k in ("inputs", "rate_hz", "window_s") if k in recipe})
     config = TcnConfig.from_mapping({**recipe.get("tcn", {}), "inputs": features.channels})
-    settings = TrainSettings(**recipe.get("training", {}))
+    settings = TrainSettings.from_mapping(recipe.get("training", {}))
     dataset = load_dataset(data)
     names = [v.name for v in dataset.videos]
     start = time.perf_counter()

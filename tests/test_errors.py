@@ -4,10 +4,13 @@ with an unrelated message instead)."""
 
 from __future__ import annotations
 
-import inspect
+import importlib
 import pickle
+from pathlib import Path
 
 import factorasm.errors as errors
+from factorasm.geometry.formats.ldraw import LDrawFormatError, LDrawMissingFileError
+from factorasm.pipelines.files import UnknownKindError
 
 
 def _instances():
@@ -17,6 +20,9 @@ def _instances():
     yield errors.UnknownContactError("leg", "c9", iter(["c1", "c2"]))
     yield errors.FactorConfigError("weight must be > 0", "weight")
     yield errors.FactorasmError("plain")
+    yield UnknownKindError(Path("pipeline.json"), "transformer")
+    yield LDrawFormatError("brick.dat", 4, "bad colour")
+    yield LDrawMissingFileError("stud.dat", "brick.dat", 7, [Path("/p"), Path("/q")])
 
 
 def test_errors_with_their_own_arguments_pickle_to_the_same_error():
@@ -25,10 +31,25 @@ def test_errors_with_their_own_arguments_pickle_to_the_same_error():
         assert type(back) is type(error) and str(back) == str(error) and vars(back) == vars(error)
 
 
+def _subclasses(cls):
+    for sub in cls.__subclasses__():
+        yield sub
+        yield from _subclasses(sub)
+
+
 def test_every_error_class_with_its_own_init_is_covered():
+    """Every FactorasmError subclass anywhere in the library (all modules imported) that takes
+    other arguments than its message is among the instances above."""
+    import pkgutil
+
+    import factorasm
+
+    for module in pkgutil.walk_packages(factorasm.__path__, "factorasm."):
+        if not module.name.startswith("factorasm._"):
+            importlib.import_module(module.name)
     covered = {type(e) for e in _instances()}
-    own_init = {cls for _, cls in inspect.getmembers(errors, inspect.isclass)
-                if issubclass(cls, errors.FactorasmError) and "__init__" in vars(cls)}
+    own_init = {cls for cls in _subclasses(errors.FactorasmError)
+                if cls.__module__.startswith("factorasm") and "__init__" in vars(cls)}
     assert own_init <= covered, sorted(c.__name__ for c in own_init - covered)
 
 

@@ -26,6 +26,7 @@ decision as log-odds +-1) and the **partition oracle** (the true connections as 
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -33,12 +34,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyState
-from factorasm.assembly.labels import state_sequence
 from factorasm.data.format.dataset import load_dataset
 from factorasm.errors import FactorasmError
 from factorasm.evaluation.scores import edit_score
 from factorasm.evaluation.summaries import format_mean_std
 from factorasm.experiments.imu_connections import audit_out_of_fold
+from factorasm.factors.imu.connections import labelled_intervals
 from factorasm.factors.imu.factor import ConnectionObservations, ImuConnectionFactor
 
 PAPER_IMU_ONLY_EDIT = "40.3+/-18.1"
@@ -57,6 +58,9 @@ def imu_only_rows(data: str | Path, run: str | Path, videos: Sequence[str] | Non
     from the ``train-imu`` run folder ``run``: name, edit (mean +/- std over videos), per-video
     edits, videos."""
     audit_out_of_fold(run)
+    trained_on = json.loads((Path(run) / "config.json").read_text()).get("data")
+    if trained_on is not None and Path(trained_on).resolve() != Path(data).resolve():
+        raise FactorasmError(f"{run} holds the odds of {trained_on}, not of {data}: pass the dataset the run read")
     dataset = load_dataset(data)
     chosen = [v for v in dataset.videos if v.keyframes] if videos is None else \
         [v for v in dataset.videos if v.name in set(videos)]
@@ -66,8 +70,9 @@ def imu_only_rows(data: str | Path, run: str | Path, videos: Sequence[str] | Non
     if missing:
         raise FactorasmError(f"{run}: no out-of-fold connection odds for video '{missing[0]}' "
                              f"(log_odds/{missing[0]}.npz); run train-imu on {data} first")
-    sequences = {v.name: state_sequence(v.labels, dataset.model, source=v.folder / "labels.csv") for v in chosen}
-    ends = {v.name: np.array([row.end for row in v.labels], dtype=np.float64) for v in chosen}
+    intervals = {v.name: labelled_intervals(v.labels, dataset.model, str(v.folder / "labels.csv")) for v in chosen}
+    sequences = {name: states for name, (states, _) in intervals.items()}
+    ends = {name: action_ends for name, (_, action_ends) in intervals.items()}
     edits: dict[str, list[float]] = {name: [] for name in SOURCES}
     for video in chosen:
         vocabulary = _vocabulary([sequences[v.name] for v in chosen if v.name != video.name])

@@ -130,7 +130,7 @@ def train_imu(plan: ImuPlan, out: str | Path, resume: bool = False, plots: bool 
     if not 0 < plan.validation_share < 1:
         raise ImuRunError(f"--validation-share must lie in (0, 1), got {plan.validation_share}")
     config = TcnConfig.from_mapping({**plan.tcn, "inputs": plan.features.channels})
-    settings = TrainSettings(**plan.training)
+    settings = TrainSettings.from_mapping(plan.training)
     record_run_config(out, plan.config(), resume, ImuRunError, "a train-imu run")
     names = [v.name for v in dataset.videos]
     groups = fold_groups(names, str(plan.folds), plan.fold_seed)

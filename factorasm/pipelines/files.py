@@ -52,7 +52,7 @@ class UnknownKindError(PipelineError):
     file, the kind and the kinds it knows (:data:`KINDS`)."""
 
     def __init__(self, path: Path, kind: object) -> None:
-        self.path, self.kind = path, kind
+        self.path, self.kind, self._arguments = path, kind, (path, kind)
         super().__init__(f"{path}: kind {kind!r} is not one this factorasm reads; it reads: "
                          + ", ".join(f"{name} ({tools})" for name, tools in KINDS.items()))
 

@@ -119,6 +119,9 @@ def test_the_imu_only_rows_score_every_segment_from_out_of_fold_odds(run, twin, 
         assert all(0.0 <= e <= 100.0 for e in row["per_video"])
     with pytest.raises(ImuRunError, match="no finished folds"):
         imu_only_rows(twin, tmp_path / "nothing", videos=names)
+    shutil.copytree(twin, tmp_path / "other_twin")
+    with pytest.raises(FactorasmError, match=f"holds the odds of {twin}, not of {tmp_path / 'other_twin'}"):
+        imu_only_rows(tmp_path / "other_twin", out, videos=names)
     shutil.copytree(out, tmp_path / "run")
     (tmp_path / "run" / "log_odds" / f"{names[1]}.npz").unlink()
     with pytest.raises(FactorasmError, match=f"no out-of-fold connection odds for video '{names[1]}'"):
@@ -163,3 +166,25 @@ def test_bench_imu_times_an_epoch_and_a_videos_inference(twin, capsys) -> None:
     assert result["tcn"]["channels"] == [8, 8, 16, 16, 32, 32] and result["training"]["epochs"] == 15
     assert result["epoch_s"]["best"] > 0 and result["inference"]["pairs"] == 28
     assert result["five_fold_training_estimate_s"] == pytest.approx(75 * result["epoch_s"]["best"], rel=1e-3)
+
+
+def test_labelled_intervals_count_a_many_row_action_once(twin) -> None:
+    """The twin writes one label row per joint, so an action of several joints has several rows
+    with one start and end: each action ends one interval, and a sample just after an action's
+    end is in the state after it. The mutant (an interval per row, the bug this replaced) puts
+    later samples in the wrong state."""
+    from factorasm.assembly.labels import state_sequence
+    from factorasm.data.format.dataset import load_dataset
+    from factorasm.factors.imu.connections import labelled_intervals, labelled_states
+
+    dataset = load_dataset(twin)
+    multi = [v for v in dataset.videos if len({(r.start, r.end) for r in v.labels}) < len(v.labels)]
+    assert multi, "the small twin should have an action of several rows"
+    for video in multi:
+        states, ends = labelled_intervals(video.labels, dataset.model)
+        assert len(ends) == len(states) - 1 == len({(r.start, r.end) for r in video.labels})
+        assert labelled_states(video.labels, dataset.model, ends + 1e-6) == states[1:]
+        per_row = np.array([r.end for r in video.labels])  # the mutant's ends
+        sequence = state_sequence(video.labels, dataset.model)
+        wrong = [sequence[min(int(np.searchsorted(per_row, t, side="right")), len(sequence) - 1)] for t in ends + 1e-6]
+        assert wrong != states[1:]

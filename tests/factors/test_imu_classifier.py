@@ -13,7 +13,7 @@ from factorasm.assembly import AssemblyState, load_model
 from factorasm.assembly.vocabulary import feasible_connections
 from factorasm.errors import FactorConfigError
 from factorasm.factors import make_factor
-from factorasm.factors.imu import ImuSignals
+from factorasm.factors.imu import ImuSignalError, ImuSignals
 from factorasm.factors.imu.classifier import (
     Calibration,
     ConnectionClassifier,
@@ -105,6 +105,11 @@ def test_bad_checkpoints_raise_typed_errors_naming_the_file_and_the_difference(t
     torch.save(payload, tmp_path / "other.pt")
     with pytest.raises(ImuCheckpointError, match=r"other\.pt: the weights are not those of the architecture"):
         load_classifier(tmp_path / "other.pt")
+    payload = torch.load(path, weights_only=True)
+    payload["calibration"] = {"scale": 1.0}
+    torch.save(payload, tmp_path / "uncalibrated.pt")
+    with pytest.raises(ImuCheckpointError, match=r"uncalibrated\.pt: the calibration must be"):
+        load_classifier(tmp_path / "uncalibrated.pt")
     (tmp_path / "text.pt").write_text("not a checkpoint")
     with pytest.raises(ImuCheckpointError, match=r"text\.pt: not a connection-classifier file"):
         load_classifier(tmp_path / "text.pt")
@@ -149,9 +154,9 @@ def test_relative_inputs_vanish_on_a_rigid_link_and_not_between_blocks_turning_a
 
 def test_feature_rates_must_divide_the_imu_rate() -> None:
     signals, _ = _rigid_signals(100, seed=0)
-    with pytest.raises(Exception, match="must divide the IMU rate 50.0 Hz"):
+    with pytest.raises(ImuSignalError, match="must divide the IMU rate 50.0 Hz"):
         pair_features(signals, [("a", "b")], FeatureSpec(rate_hz=15.0))
-    with pytest.raises(Exception, match="IMU inputs must be one of 'magnitudes', 'relative'"):
+    with pytest.raises(ImuSignalError, match="IMU inputs must be one of 'magnitudes', 'relative'"):
         FeatureSpec(inputs="quaternions")
 
 
@@ -245,8 +250,14 @@ def test_bad_connection_observations_raise_typed_errors() -> None:
     with pytest.raises(FactorConfigError, match="block 'purple_2x2', which model 'duplo_blocks' lacks"):
         make_factor("imu_connection").score(ConnectionObservations.create([("red_2x2", "purple_2x2")], np.zeros((2, 1))),
                                             states)
-    with pytest.raises(FactorConfigError, match=r"pair \('a', 'b'\) at sample 1 is NaN but marked valid"):
+    with pytest.raises(FactorConfigError, match=r"pair \('a', 'b'\) at sample 1 is nan but marked valid"):
         ConnectionObservations.create([("a", "b")], np.array([[0.0], [np.nan]]), np.ones((2, 1), dtype=bool))
+    with pytest.raises(FactorConfigError, match=r"pair \('a', 'b'\) at sample 0 is inf but marked valid"):
+        ConnectionObservations.create([("a", "b")], np.array([[np.inf], [0.0]]), np.ones((2, 1), dtype=bool))
+    with pytest.raises(ImuSignalError, match="training has no setting 'epoch'; settings: batch_pairs, epochs"):
+        TrainSettings.from_mapping({"epoch": 15})
+    with pytest.raises(FactorConfigError, match="tcn channels must be a list of integers"):
+        TcnConfig.from_mapping({"channels": 8})
     with pytest.raises(FactorConfigError, match="form must be one of 'inner_product', 'log_likelihood'"):
         make_factor("imu_connection", {"form": "cosine"})
     with pytest.raises(FactorConfigError, match="classifier has no setting 'layers'"):

@@ -38,6 +38,7 @@ from scipy.special import expit, log_expit
 
 from factorasm.errors import FactorasmError, FactorConfigError
 from factorasm.factors.imu.features import FeatureSpec, PairFeatures
+from factorasm.factors.imu.signals import ImuSignalError
 from factorasm.factors.imu.tcn import ConnectionTcn, TcnConfig
 
 Array = NDArray[np.float64]
@@ -70,7 +71,11 @@ def fit_calibration(logits: Array, truth: NDArray[np.bool_]) -> Calibration:
         weight = -expit(-margin) * sign  # d(-log sigmoid(margin)) / d(a z + b)
         return float(-log_expit(margin).mean()), np.array([(weight * z).mean(), weight.mean()])
 
+    if not np.isfinite(z).all():
+        raise ImuSignalError(f"calibration: {int((~np.isfinite(z)).sum())} logits are not finite")
     result = minimize(loss, np.array([1.0, 0.0]), jac=True, method="L-BFGS-B")
+    if not np.isfinite(result.x).all():
+        raise ImuSignalError(f"calibration: the Platt fit did not converge to finite values ({result.message})")
     return Calibration(float(result.x[0]), float(result.x[1]))
 
 
@@ -169,5 +174,9 @@ def load_classifier(path: str | Path, parts: Sequence[str] | None = None, device
         first = str(error).strip().splitlines()
         raise ImuCheckpointError(f"{path}: the weights are not those of the architecture {config.as_dict()} "
                                  f"({' '.join(line.strip() for line in first[:3])})") from None
-    calibration = Calibration(float(payload["calibration"]["scale"]), float(payload["calibration"]["shift"]))
+    try:
+        calibration = Calibration(float(payload["calibration"]["scale"]), float(payload["calibration"]["shift"]))
+    except (KeyError, TypeError, ValueError):
+        raise ImuCheckpointError(f"{path}: the calibration must be {{'scale': number, 'shift': number}}, got "
+                                 f"{payload['calibration']!r}") from None
     return ConnectionClassifier(network, features, saved_parts, calibration, dict(payload.get("training", {})))

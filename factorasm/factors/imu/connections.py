@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyModel, AssemblyState
-from factorasm.assembly.labels import LabelRow, state_sequence
+from factorasm.assembly.labels import LabelRow, actions_from_labels, state_sequence
 from factorasm.factors.imu.signals import ImuSignalError, ImuSignals
 
 Array = NDArray[np.float64]
@@ -51,10 +51,23 @@ def connection_truth(states: Sequence[AssemblyState], pairs: Sequence[tuple[str,
     return truth
 
 
+def labelled_intervals(labels: Sequence[LabelRow], model: AssemblyModel, source: str = "<labels>"
+                       ) -> tuple[list[AssemblyState], Array]:
+    """The labels' states ``s_0 .. s_M`` and the end times (M,) of their M actions (rows with
+    equal start and end are one action, :func:`~factorasm.assembly.labels.actions_from_labels`):
+    ``s_k`` holds from the end of action ``k`` (``-inf`` for ``s_0``) to the end of the next."""
+    actions = actions_from_labels(labels, model, source)
+    ends = np.array([action.end for action in actions], dtype=np.float64)
+    back = np.flatnonzero(np.diff(ends) < 0)
+    if back.size:
+        raise ImuSignalError(f"{source}, line {actions[back[0] + 1].lines[0]}: the action ends at {ends[back[0] + 1]} s, "
+                             f"before the action before it ({ends[back[0]]} s); labelled states need actions in order")
+    return state_sequence(labels, model, source=source), ends
+
+
 def labelled_states(labels: Sequence[LabelRow], model: AssemblyModel, times: Array) -> list[AssemblyState]:
     """The state at each of ``times`` (G,): after every labelled action that ended by then."""
-    states = state_sequence(labels, model)
-    ends = sorted({row.end for row in labels})
+    states, ends = labelled_intervals(labels, model)
     return [states[int(np.searchsorted(ends, t, side="right"))] for t in np.asarray(times, dtype=np.float64)]
 
 

@@ -60,10 +60,11 @@ class ConnectionObservations:
         mask = np.isfinite(z) if valid is None else np.asarray(valid, dtype=bool)
         if mask.shape != z.shape:
             raise FactorConfigError(f"connection validity must be {z.shape}, got shape {mask.shape}")
-        bad = np.argwhere(mask & np.isnan(z))
+        bad = np.argwhere(mask & ~np.isfinite(z))
         if bad.size:
             t, p = bad[0]
-            raise FactorConfigError(f"connection log-odds of pair {pairs[p]} at sample {t} is NaN but marked valid")
+            raise FactorConfigError(f"connection log-odds of pair {pairs[p]} at sample {t} is {z[t, p]} but marked "
+                                    f"valid (valid log-odds are finite)")
         return cls(pairs, np.where(mask, z, 0.0), mask)
 
     @property

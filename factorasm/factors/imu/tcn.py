@@ -72,6 +72,9 @@ class TcnConfig:
             raise FactorConfigError(f"tcn has no setting {unknown[0]!r}; settings: {', '.join(sorted(known))}", unknown[0])
         given = dict(values)
         if "channels" in given:
+            if not isinstance(given["channels"], (list, tuple)):
+                raise FactorConfigError(f"tcn channels must be a list of integers >= 1, got {given['channels']!r}",
+                                        "channels")
             given["channels"] = tuple(given["channels"])
         return cls(**given)
 

@@ -22,7 +22,7 @@ every validation pair. Everything random (initial weights, dropout, pair draws) 
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -47,6 +47,16 @@ class TrainSettings:
     pairs_per_epoch: int | None = 4
     validation_pairs: int | None = 8
 
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, object]) -> TrainSettings:
+        """From a model file's ``[factors.imu_connection.classifier.training]`` table; an unknown
+        key is an :class:`ImuSignalError` naming it and the valid ones."""
+        known = sorted(cls.__dataclass_fields__)
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ImuSignalError(f"training has no setting {unknown[0]!r}; settings: {', '.join(known)}")
+        return cls(**values)
+
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_pairs", "pairs_per_epoch", "validation_pairs"):
             value = getattr(self, name)
@@ -54,7 +64,8 @@ class TrainSettings:
                 continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ImuSignalError(f"training {name} must be an integer >= 1, got {value!r}")
-        if not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
+        if isinstance(self.learning_rate, bool) or not isinstance(self.learning_rate, (int, float)) \
+                or not (np.isfinite(self.learning_rate) and self.learning_rate > 0):
             raise ImuSignalError(f"training learning_rate must be a finite number > 0, got {self.learning_rate!r}")
 
 

@@ -79,6 +79,7 @@ class LDrawFormatError(LDrawError):
 
     def __init__(self, path: object, line: int, problem: str) -> None:
         self.path, self.line, self.problem = path, line, problem
+        self._arguments = (path, line, problem)
         super().__init__(f"{path}, line {line}: {problem}")
 
 
@@ -94,6 +95,7 @@ class LDrawMissingFileError(LDrawError):
         searched: Sequence[Path] = (),
     ) -> None:
         self.name, self.path, self.line, self.searched = name, path, line, tuple(searched)
+        self._arguments = (name, path, line, self.searched)
         where = f"{path}, line {line}: " if path is not None else ""
         folders = ", ".join(str(s) for s in self.searched) or "(none)"
         super().__init__(f"{where}cannot find LDraw file '{name}'; searched: {folders}")
