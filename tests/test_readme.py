@@ -157,6 +157,8 @@ def test_the_readme_connection_table_is_the_recorded_runs_summary():
         assert table[name] == {c: seed0[name][c] for c in columns}
     assert table["*seed 1, no setting chosen on it:* TCN (magnitudes)"] == seed1["TCN (magnitudes, ours)"]
     assert table["*seed 1:* speed agreement"] == seed1["speed agreement (training-free)"]
+    relative = csv_summary(IMU_RECORDS / "seed0_relative" / "summary.csv")
+    assert table["*seed 0, relative inputs:* TCN (relative)"] == relative["TCN (relative, ours)"]
 
 
 def test_the_readme_imu_only_rows_are_the_recorded_rows():
