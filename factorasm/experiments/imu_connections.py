@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from factorasm.data.format.dataset import Dataset, Video, load_dataset
 from factorasm.errors import FactorasmError
-from factorasm.evaluation.metrics import format_mean_std
+from factorasm.evaluation.summaries import format_mean_std
 from factorasm.experiments.crossval import fold_groups
 from factorasm.experiments.run_folders import record_run_config
 from factorasm.factors.imu.connections import (
@@ -156,7 +156,7 @@ def train_imu(plan: ImuPlan, out: str | Path, resume: bool = False, plots: bool 
         decided = {}
         for name in test:
             logits = classifier.logits(prepared[name].labelled.features)
-            log_odds = classifier.calibration.scale * logits + classifier.calibration.shift
+            log_odds = classifier.calibration(logits)
             _write_log_odds(out / "log_odds" / f"{name}.npz", prepared[name], logits, log_odds)
             decided[name] = log_odds > 0
         record = {"fold": fold, "test": test, "train": train, "validation": validation, "seconds": seconds,

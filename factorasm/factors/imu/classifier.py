@@ -57,6 +57,10 @@ class Calibration:
     scale: float = 1.0
     shift: float = 0.0
 
+    def __call__(self, logits: Array) -> Array:
+        """The calibrated log-odds ``scale z + shift`` of ``logits`` z (any shape)."""
+        return self.scale * logits + self.shift
+
 
 def fit_calibration(logits: Array, truth: NDArray[np.bool_]) -> Calibration:
     """The Platt scaling maximising ``sum log p(truth | sigmoid(a z + b))`` over the given
@@ -106,10 +110,8 @@ class ConnectionClassifier:
 
     def log_odds(self, features: PairFeatures) -> Array:
         """(P, G) the calibrated log-odds ``z'`` (module docstring)."""
-        return self.calibration.scale * self.logits(features) + self.calibration.shift
+        return self.calibration(self.logits(features))
 
-    def calibrated(self, calibration: Calibration) -> ConnectionClassifier:
-        return replace(self, calibration=calibration)
 
 
 def save_classifier(classifier: ConnectionClassifier, path: str | Path) -> Path:

@@ -101,7 +101,7 @@ def train_classifier(train: Sequence[LabelledPairs], validation: Sequence[Labell
             loss.backward()
             optimiser.step()
             total, count = total + loss.item() * int(mask.sum()), count + int(mask.sum())
-        f1 = _validation_f1(network, held, device)
+        f1 = _validation_f1(ConnectionClassifier(network, features, tuple(parts)), held)
         history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "validation_f1": f1})
         bar.set_postfix(loss=f"{total / max(count, 1):.3f}", val_f1=f"{f1:.1f}")
         if f1 > best[0]:
@@ -149,9 +149,8 @@ def _held_logits(classifier: ConnectionClassifier, held: Sequence[tuple[Labelled
     return np.concatenate(logits), np.concatenate(truth)
 
 
-def _validation_f1(network: ConnectionTcn, held: Sequence[tuple[LabelledPairs, NDArray[np.intp]]], device: str) -> float:
+def _validation_f1(classifier: ConnectionClassifier, held: Sequence[tuple[LabelledPairs, NDArray[np.intp]]]) -> float:
     """F1 (per cent) of the connected class over the held pairs' valid samples (0 if undefined)."""
-    probe = ConnectionClassifier(network, FeatureSpec(), ())
-    logits, truth = _held_logits(probe, held)
+    logits, truth = _held_logits(classifier, held)
     f1 = connection_metrics(logits > 0, truth)["f1"]
     return float(f1) if np.isfinite(f1) else 0.0
