@@ -1,10 +1,15 @@
 """Every library error crosses a process boundary intact: a worker's error reaches the caller
 as the same type, message and fields (an error that does not unpickle breaks a process pool
-with an unrelated message instead)."""
+with an unrelated message instead).
+
+The round trips use a plain pickler: ``distributed`` registers tblib's reducer in ``copyreg`` for
+every exception class defined when it is imported, which would unpickle even an error with no
+``__reduce__`` of its own, so the order tests ran in would decide the result."""
 
 from __future__ import annotations
 
 import importlib
+import io
 import pickle
 from pathlib import Path
 
@@ -25,9 +30,18 @@ def _instances():
     yield LDrawMissingFileError("stud.dat", "brick.dat", 7, [Path("/p"), Path("/q")])
 
 
+def _plain_round_trip(error: BaseException) -> BaseException:
+    """Pickle with an empty dispatch table (no ``copyreg`` reducers) and load it back."""
+    buffer = io.BytesIO()
+    pickler = pickle.Pickler(buffer)
+    pickler.dispatch_table = {}
+    pickler.dump(error)
+    return pickle.loads(buffer.getvalue())
+
+
 def test_errors_with_their_own_arguments_pickle_to_the_same_error():
     for error in _instances():
-        back = pickle.loads(pickle.dumps(error))
+        back = _plain_round_trip(error)
         assert type(back) is type(error) and str(back) == str(error) and vars(back) == vars(error)
 
 
@@ -61,8 +75,10 @@ class Bare(Exception):
 
 
 def test_the_control_an_error_without_its_arguments_does_not_unpickle():
+    import distributed.utils  # noqa: F401  registers tblib's reducers, as in a full test run
+
     try:
-        pickle.loads(pickle.dumps(Bare("p", "k")))
+        _plain_round_trip(Bare("p", "k"))
     except TypeError:
         return
     raise AssertionError("the control unpickled; the test above proves nothing")
