@@ -5,14 +5,17 @@ classifier recipe of ``models/duplo_blocks.toml`` (the paper's network, 10 Hz ma
 15 epochs of 4 pairs per training video):
 
 - ``prepare_s_per_video``: one video's IMU tables onto the clock, its 28 pairs' inputs and truth;
-- ``epoch_s``: a one-epoch training at a 5-fold split's size (the training videos of fold 0
-  less the 25 % validation share; best and median of ``repeats``): the epoch, its validation
-  pass, and the one-off costs of a training (network set-up, the calibration's pass over every
-  validation pair), so ``5 x epochs x epoch_s`` is an upper bound;
+- ``epoch_s``: the passes of an epoch at a 5-fold split's size (the training videos of fold 0
+  less the 25 % validation share), read from the training history of a 2-epoch training timed
+  ``repeats`` times (best of the runs and epochs): the training pass (``train_pass``), the
+  validation pass, and the training's one-off costs (network set-up, the calibration's pass over
+  every validation pair);
+- ``length_batches``: the training pass of the model file's ``length_pool`` against random
+  batches (``length_pool = 1``), interleaved in the same run, and their ratio;
 - ``inference``: a video's 28 pairs through the network (seconds, and pair-samples per second);
-- ``five_fold_training_estimate_s``: ``5 x epochs x epoch_s`` (best), at most the training wall
-  time a ``train-imu`` run needs; with ``full``, the run itself into a scratch folder
-  (``five_fold_training_wall_s``, the sum of its folds' training times, and the whole run's).
+- ``five_fold_training_estimate_s``: ``5 x (epochs x (train_pass + validation_pass) + one_off)``;
+  with ``full``, the run itself into a scratch folder (``five_fold_training_wall_s``, the sum of
+  its folds' training times, and the whole run's).
 
 Torch runs on ``torch.get_num_threads()`` threads (reported). Targets (issue 22): the 5-fold
 training under 15 minutes on the 2-core machine; a video's 28 pairs well under a second.
@@ -58,24 +61,40 @@ def bench_imu(seed: int = 0, data: str | Path | None = None, repeats: int = 3, f
     held = round(0.25 * len(rest))
     train = [prepared[n].labelled for n in rest[held:]]
     validation = [prepared[n].labelled for n in rest[:held]]
-    one_epoch = TrainSettings(**{**settings.__dict__, "epochs": 1})
-    classifier = train_classifier(train, validation, dataset.imu.parts, features, config, one_epoch, progress=False)
+    two_epochs = TrainSettings(**{**settings.__dict__, "epochs": 2})
+    random_batches = TrainSettings(**{**two_epochs.__dict__, "length_pool": 1})
+    histories: dict[str, list[list[dict[str, float]]]] = {"pooled": [], "random": []}
+
+    def training(name: str, chosen: TrainSettings):
+        classifier = train_classifier(train, validation, dataset.imu.parts, features, config, chosen, progress=False)
+        histories[name].append(classifier.training["history"])
+        return classifier
+
+    classifier = training("pooled", two_epochs)
     video = prepared[sorted(test)[0]].labelled.features
-    timings, _ = interleaved({
-        "epoch": lambda: train_classifier(train, validation, dataset.imu.parts, features, config, one_epoch,
-                                          progress=False),
-        "inference": lambda: classifier.logits(video)}, repeats=repeats)
+    timings, _ = interleaved({"training": lambda: training("pooled", two_epochs),
+                              "random_batches": lambda: training("random", random_batches),
+                              "inference": lambda: classifier.logits(video)}, repeats=repeats)
+    timed_runs = histories["pooled"][-repeats:]
+    best_pass = {key: min(epoch[key] for run in timed_runs for epoch in run) for key in ("train_s", "validation_s")}
+    one_off = min(total - sum(e["train_s"] + e["validation_s"] for e in run)
+                  for total, run in zip(timings["training"].runs, timed_runs))
+    random_pass = min(epoch["train_s"] for run in histories["random"][-repeats:] for epoch in run)
     pair_samples = video.inputs.shape[0] * video.inputs.shape[2]
     result: dict[str, object] = {
         "benchmark": "imu", "data": str(data), "videos": len(names), "torch_threads": torch.get_num_threads(),
         "features": features.__dict__, "tcn": config.as_dict(), "training": settings.__dict__,
         "prepare_s_per_video": rounded(prepare_s),
-        "epoch_s": {"best": rounded(timings["epoch"].best), "median": rounded(timings["epoch"].median),
-                    "train_videos": len(train), "validation_videos": len(validation)},
+        "epoch_s": {"train_pass": rounded(best_pass["train_s"]), "validation_pass": rounded(best_pass["validation_s"]),
+                    "one_off": rounded(one_off), "train_videos": len(train), "validation_videos": len(validation)},
+        "length_batches": {"pool": settings.length_pool, "train_pass_s": rounded(best_pass["train_s"]),
+                           "random_train_pass_s": rounded(random_pass),
+                           "random_over_pooled": rounded(random_pass / best_pass["train_s"])},
         "inference": {"pairs": video.inputs.shape[0], "samples_per_pair": video.inputs.shape[2],
                       "best_s": rounded(timings["inference"].best), "median_s": rounded(timings["inference"].median),
                       "pair_samples_per_s": rounded(timings["inference"].rate(pair_samples)["best"])},
-        "five_fold_training_estimate_s": rounded(5 * settings.epochs * timings["epoch"].best),
+        "five_fold_training_estimate_s": rounded(
+            5 * (settings.epochs * (best_pass["train_s"] + best_pass["validation_s"]) + one_off)),
         "targets": {"five_fold_training_s": 900, "inference_s_per_video": 1.0}}
     if full:
         with tempfile.TemporaryDirectory() as scratch:

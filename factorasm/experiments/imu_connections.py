@@ -119,6 +119,8 @@ def prepare_video(dataset: Dataset, video: Video, features: FeatureSpec) -> Vide
 def train_imu(plan: ImuPlan, out: str | Path, resume: bool = False, plots: bool = True,
               progress: Progress = lambda message: None) -> list[dict[str, object]]:
     """Run ``plan`` into ``out`` (module docstring); returns the summary rows."""
+    import torch
+
     from factorasm.factors.imu.classifier import save_classifier
     from factorasm.factors.imu.tcn import TcnConfig
     from factorasm.factors.imu.training import TrainSettings, train_classifier
@@ -142,13 +144,15 @@ def train_imu(plan: ImuPlan, out: str | Path, resume: bool = False, plots: bool 
             progress(f"fold {fold + 1}/{len(groups)} kept from the earlier run")
             continue
         rest = [n for n in names if n not in set(test)]
-        order = np.random.default_rng([plan.seed, fold]).permutation(len(rest))
+        split_seed, training_seed = np.random.SeedSequence([plan.seed, fold]).spawn(2)
+        order = np.random.default_rng(split_seed).permutation(len(rest))
         held = max(1, int(round(plan.validation_share * len(rest))))
         validation = [rest[k] for k in sorted(order[:held])]
         train = [rest[k] for k in sorted(order[held:])]
         started = time.perf_counter()
         classifier = train_classifier([prepared[n].labelled for n in train], [prepared[n].labelled for n in validation],
-                                      dataset.imu.parts, plan.features, config, settings, seed=plan.seed + fold,
+                                      dataset.imu.parts, plan.features, config, settings,
+                                      seed=int(training_seed.generate_state(1)[0]),
                                       device=plan.device, progress=True)
         seconds = time.perf_counter() - started
         folder.mkdir(parents=True, exist_ok=True)
@@ -160,6 +164,7 @@ def train_imu(plan: ImuPlan, out: str | Path, resume: bool = False, plots: bool 
             _write_log_odds(out / "log_odds" / f"{name}.npz", prepared[name], logits, log_odds)
             decided[name] = log_odds > 0
         record = {"fold": fold, "test": test, "train": train, "validation": validation, "seconds": seconds,
+                  "torch_threads": torch.get_num_threads(),
                   "chosen_epoch": classifier.training["chosen_epoch"],
                   "tcn": _pooled([(decided[n], prepared[n]) for n in test]),
                   "baseline": _pooled([(prepared[n].baseline, prepared[n]) for n in test])}

@@ -164,8 +164,13 @@ def test_bench_imu_times_an_epoch_and_a_videos_inference(twin, capsys) -> None:
     result = json.loads(capsys.readouterr().out)
     assert result["benchmark"] == "imu" and result["videos"] == 4
     assert result["tcn"]["channels"] == [8, 8, 16, 16, 32, 32] and result["training"]["epochs"] == 15
-    assert result["epoch_s"]["best"] > 0 and result["inference"]["pairs"] == 28
-    assert result["five_fold_training_estimate_s"] == pytest.approx(75 * result["epoch_s"]["best"], rel=1e-3)
+    epoch = result["epoch_s"]
+    assert epoch["train_pass"] > 0 and epoch["validation_pass"] > 0 and result["inference"]["pairs"] == 28
+    assert result["five_fold_training_estimate_s"] == pytest.approx(
+        5 * (15 * (epoch["train_pass"] + epoch["validation_pass"]) + epoch["one_off"]), rel=1e-2)
+    batches = result["length_batches"]
+    assert batches["pool"] == 8 and batches["random_over_pooled"] == pytest.approx(
+        batches["random_train_pass_s"] / batches["train_pass_s"], rel=1e-2)
 
 
 def test_labelled_intervals_count_a_many_row_action_once(twin) -> None:

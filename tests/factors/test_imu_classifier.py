@@ -160,6 +160,49 @@ def test_feature_rates_must_divide_the_imu_rate() -> None:
         FeatureSpec(inputs="quaternions")
 
 
+def test_a_padded_sequence_in_a_batch_gets_its_outputs_alone() -> None:
+    torch.manual_seed(3)
+    network = ConnectionTcn(SMALL).eval()
+    short, long = torch.randn(1, 2, 60), torch.randn(1, 2, 100)
+    batch = torch.cat([torch.nn.functional.pad(short, (0, 40)), long])
+    inside = torch.zeros(2, 100, dtype=torch.bool)
+    inside[0, :60], inside[1] = True, True
+    with torch.no_grad():
+        alone, together = network(short)[0], network(batch, inside)
+        unmasked, long_alone = network(batch), network(long)[0]
+    np.testing.assert_allclose(together[0, :, :60].numpy(), alone.numpy(), atol=1e-6)
+    np.testing.assert_allclose(together[1].numpy(), long_alone.numpy(), atol=1e-6)
+    # the control: without the mask the padding's activations reach the short sequence's end
+    assert (unmasked[0, :, :60] - alone).abs().max() > 1e-3
+    with pytest.raises(FactorConfigError, match=r"inside must be \(batch, samples\)"):
+        network(batch, inside[:, :50])
+
+
+def test_length_batches_cover_every_pair_once_and_cut_padding() -> None:
+    from factorasm.factors.imu.training import length_batches
+
+    lengths = np.random.default_rng(0).integers(500, 4500, size=350)
+
+    def padding(batches: list[np.ndarray]) -> float:
+        return 1 - lengths.sum() / sum(len(b) * lengths[b].max() for b in batches)
+
+    pooled = length_batches(np.random.default_rng(1), lengths, 16, 8)
+    assert sorted(np.concatenate(pooled).tolist()) == list(range(350))
+    assert all(len(b) == 16 for b in pooled[:-1] if len(b) != 350 % 16) and max(map(len, pooled)) == 16
+    random = length_batches(np.random.default_rng(1), lengths, 16, 1)  # pools of one batch: random batching
+    assert sorted(np.concatenate(random).tolist()) == list(range(350))
+    assert padding(pooled) < 0.2 < 0.3 < padding(random)
+
+
+def test_calibration_of_separated_classes_stays_finite_at_platts_targets() -> None:
+    z = np.r_[np.full(30, 2.0), np.full(10, -2.0)]
+    truth = np.r_[np.ones(30, dtype=bool), np.zeros(10, dtype=bool)]
+    fitted = fit_calibration(z, truth)
+    assert np.isfinite([fitted.scale, fitted.shift]).all()
+    probability = 1 / (1 + np.exp(-fitted(np.array([2.0, -2.0]))))
+    np.testing.assert_allclose(probability, [31 / 32, 1 / 12], rtol=1e-4)
+
+
 def test_calibration_recovers_a_known_platt_scaling() -> None:
     rng = np.random.default_rng(5)
     z = rng.normal(scale=3.0, size=40_000)

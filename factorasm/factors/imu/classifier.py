@@ -63,20 +63,26 @@ class Calibration:
 
 
 def fit_calibration(logits: Array, truth: NDArray[np.bool_]) -> Calibration:
-    """The Platt scaling maximising ``sum log p(truth | sigmoid(a z + b))`` over the given
-    samples (``logits`` z and ``truth`` of one shape); the identity if only one class occurs."""
+    """The Platt scaling fitted to the given samples (``logits`` z and ``truth`` of one shape):
+    ``(a, b)`` minimising the cross-entropy ``- mean[t log sigmoid(a z + b) + (1 - t) log
+    sigmoid(-(a z + b))]`` against Platt's smoothed targets ``t = (N+ + 1) / (N+ + 2)`` for a
+    connected sample and ``t = 1 / (N- + 2)`` for an apart one (``N+``, ``N-`` the class counts;
+    Platt 1999, Sec. 2.2), which keep the fit finite where the validation part separates the
+    classes perfectly. The identity if only one class occurs."""
     z, y = np.asarray(logits, dtype=np.float64).ravel(), np.asarray(truth, dtype=bool).ravel()
     if y.all() or not y.any():
         return Calibration()
-    sign = np.where(y, 1.0, -1.0)
-
-    def loss(theta: Array) -> tuple[float, Array]:
-        margin = sign * (theta[0] * z + theta[1])
-        weight = -expit(-margin) * sign  # d(-log sigmoid(margin)) / d(a z + b)
-        return float(-log_expit(margin).mean()), np.array([(weight * z).mean(), weight.mean()])
-
     if not np.isfinite(z).all():
         raise ImuSignalError(f"calibration: {int((~np.isfinite(z)).sum())} logits are not finite")
+    positives, negatives = int(y.sum()), int((~y).sum())
+    target = np.where(y, (positives + 1) / (positives + 2), 1 / (negatives + 2))
+
+    def loss(theta: Array) -> tuple[float, Array]:
+        m = theta[0] * z + theta[1]
+        residual = expit(m) - target  # d(cross-entropy) / dm
+        value = -(target * log_expit(m) + (1 - target) * log_expit(-m)).mean()
+        return float(value), np.array([(residual * z).mean(), residual.mean()])
+
     result = minimize(loss, np.array([1.0, 0.0]), jac=True, method="L-BFGS-B")
     if not np.isfinite(result.x).all():
         raise ImuSignalError(f"calibration: the Platt fit did not converge to finite values ({result.message})")

@@ -10,7 +10,12 @@ layer ``l`` (0-based) is a residual block of two dilated 1-D convolutions with d
 channel count changes; a final 1x1 convolution gives two logits (apart, connected) per sample.
 
 Shapes: input (B, C_in, G) (batch, input channels, samples), output (B, 2, G). Convolutions
-are zero-padded so that the output keeps every sample. ``causal=False`` (the default, an
+are zero-padded so that the output keeps every sample. A batch of sequences of unequal lengths
+passes ``inside`` (B, G), true on each sequence's own samples: every layer's output is zeroed
+outside them, so that each layer's next convolution sees zeros past a sequence's end, as it does
+when the sequence is alone; a padded sequence's outputs then equal its outputs alone (the
+receptive field is longer than a video, so without it every training sample would read the
+padding's activations, which inference never sees). ``causal=False`` (the default, an
 offline recogniser) centres each kernel; ``causal=True`` pads on the left only, so sample ``g``
 sees samples ``<= g`` only. The receptive field is ``1 + 2 (k - 1) (2^L - 1)`` samples
 (:func:`receptive_field`): 3,025 for the paper's network, 302 s at the default 10 Hz.
@@ -96,10 +101,16 @@ class _Block(nn.Module):
         self.dropout = nn.Dropout(dropout)
         self.skip = nn.Conv1d(inputs, outputs, 1) if inputs != outputs else nn.Identity()
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.dropout(torch.relu(self.first(nn.functional.pad(x, self.padding))))
-        y = self.dropout(torch.relu(self.second(nn.functional.pad(y, self.padding))))
-        return torch.relu(y + self.skip(x))
+    def forward(self, x: torch.Tensor, inside: torch.Tensor | None) -> torch.Tensor:
+        """(B, C_in, G) -> (B, C_out, G); ``inside`` (B, 1, G) zeroes each output past its end."""
+        y = _within(self.dropout(torch.relu(self.first(nn.functional.pad(x, self.padding)))), inside)
+        y = _within(self.dropout(torch.relu(self.second(nn.functional.pad(y, self.padding)))), inside)
+        return _within(torch.relu(y + self.skip(x)), inside)
+
+
+def _within(x: torch.Tensor, inside: torch.Tensor | None) -> torch.Tensor:
+    """``x`` zeroed where ``inside`` (broadcast over channels) is 0; ``x`` itself where None."""
+    return x if inside is None else x * inside
 
 
 class ConnectionTcn(nn.Module):
@@ -112,10 +123,20 @@ class ConnectionTcn(nn.Module):
         for level, channels in enumerate(config.channels):
             blocks.append(_Block(width, channels, config.kernel_size, 2 ** level, config.dropout, config.causal))
             width = channels
-        self.blocks = nn.Sequential(*blocks)
+        self.blocks = nn.ModuleList(blocks)
         self.head = nn.Conv1d(width, 2, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, inside: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits (B, 2, G) of inputs ``x`` (B, C_in, G); ``inside`` (B, G) bool or None (module
+        docstring). The outputs past a sequence's end are undefined."""
         if x.ndim != 3 or x.shape[1] != self.config.inputs:
             raise FactorConfigError(f"the TCN takes (batch, {self.config.inputs}, samples) inputs, got {tuple(x.shape)}")
-        return self.head(self.blocks(x))
+        if inside is not None:
+            if inside.shape != (x.shape[0], x.shape[2]):
+                raise FactorConfigError(f"inside must be (batch, samples) = {(x.shape[0], x.shape[2])}, "
+                                        f"got {tuple(inside.shape)}")
+            inside = inside.to(x.dtype).unsqueeze(1)
+            x = x * inside
+        for block in self.blocks:
+            x = block(x, inside)
+        return self.head(x)

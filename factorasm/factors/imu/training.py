@@ -6,8 +6,14 @@ the training fold (25 % of its videos). Here, per epoch (:func:`train_classifier
 
 - every training video contributes ``pairs_per_epoch`` of its pairs, drawn afresh each epoch by
   the seeded generator (all pairs where ``None``); a batch holds ``batch_pairs`` whole pair
-  sequences, zero-padded to the longest, the padding and the invalid samples masked out of the
-  loss ``- sum_valid log p(c | x) / #valid``;
+  sequences, zero-padded to the longest, the padding masked out of every layer (``inside`` of
+  :class:`~factorasm.factors.imu.tcn.ConnectionTcn`, so a sequence's outputs are those it has
+  alone) and, with the invalid samples, out of the loss ``- sum_valid log p(c | x) / #valid``;
+- batches are cut from pools of ``length_pool`` batches' worth of the epoch's shuffled pairs,
+  each pool sorted by length, and run in shuffled order (bucketing by length, as sequence
+  models commonly batch): video lengths on the blocks twin vary from 1 to 7 minutes, so random
+  batches of 16 are about 45 % padding, pools of 8 batches about 14 % (``length_pool = 1`` is
+  random batching);
 - the validation F1 is pooled over the valid samples of ``validation_pairs`` pairs of each
   validation video, drawn once.
 
@@ -15,13 +21,15 @@ Sub-sampling pairs is the one departure from the paper, for time: 28 pairs of 14
 videos at 10 Hz are 5.8 million pair-samples, a minute and more per epoch on two cores; the
 measured cost is in ``factorasm bench imu``. After selection, the Platt scaling of the logits
 (:func:`~factorasm.factors.imu.classifier.fit_calibration`) is fitted on every valid sample of
-every validation pair. Everything random (initial weights, dropout, pair draws) follows
+every validation pair. The history records, per epoch, the training loss, the validation F1
+and the seconds of the training and validation passes. Everything random (initial weights, dropout, pair draws) follows
 ``seed``; training never reads a video it is not given.
 """
 
 from __future__ import annotations
 
 import copy
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
@@ -46,6 +54,7 @@ class TrainSettings:
     batch_pairs: int = 16
     pairs_per_epoch: int | None = 4
     validation_pairs: int | None = 8
+    length_pool: int = 8
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, object]) -> TrainSettings:
@@ -58,7 +67,7 @@ class TrainSettings:
         return cls(**values)
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_pairs", "pairs_per_epoch", "validation_pairs"):
+        for name in ("epochs", "batch_pairs", "pairs_per_epoch", "validation_pairs", "length_pool"):
             value = getattr(self, name)
             if value is None and name in ("pairs_per_epoch", "validation_pairs"):
                 continue
@@ -88,21 +97,24 @@ def train_classifier(train: Sequence[LabelledPairs], validation: Sequence[Labell
     best, history = (-1.0, 0, copy.deepcopy(network.state_dict())), []
     bar = tqdm(range(settings.epochs), desc="training the connection TCN", unit="epoch", disable=not progress)
     for epoch in bar:
+        began = time.perf_counter()
         network.train()
         chosen = [(video, p) for video in train for p in _draw(rng, len(video.features.pairs), settings.pairs_per_epoch)]
-        order = rng.permutation(len(chosen))
+        lengths = np.array([video.features.inputs.shape[2] for video, _ in chosen])
         total, count = 0.0, 0
-        for start in range(0, len(order), settings.batch_pairs):
-            x, y, mask = _batch([chosen[k] for k in order[start: start + settings.batch_pairs]], device)
+        for batch in length_batches(rng, lengths, settings.batch_pairs, settings.length_pool):
+            x, y, inside, mask = _batch([chosen[k] for k in batch], device)
             if not mask.any():
                 continue
-            loss = torch.nn.functional.cross_entropy(network(x), y, reduction="none")[mask].mean()
+            loss = torch.nn.functional.cross_entropy(network(x, inside), y, reduction="none")[mask].mean()
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             total, count = total + loss.item() * int(mask.sum()), count + int(mask.sum())
+        trained = time.perf_counter()
         f1 = _validation_f1(ConnectionClassifier(network, features, tuple(parts)), held)
-        history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "validation_f1": f1})
+        history.append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "validation_f1": f1,
+                        "train_s": trained - began, "validation_s": time.perf_counter() - trained})
         bar.set_postfix(loss=f"{total / max(count, 1):.3f}", val_f1=f"{f1:.1f}")
         if f1 > best[0]:
             best = (f1, epoch + 1, copy.deepcopy(network.state_dict()))
@@ -123,17 +135,35 @@ def _draw(rng: np.random.Generator, total: int, wanted: int | None) -> NDArray[n
     return np.sort(rng.choice(total, size=wanted, replace=False))
 
 
-def _batch(items: Sequence[tuple[LabelledPairs, int]], device: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Inputs (B, C, G_max), truth (B, G_max) and loss mask (B, G_max), zero-padded."""
+def length_batches(rng: np.random.Generator, lengths: NDArray[np.integer], size: int, pool: int
+                   ) -> list[NDArray[np.intp]]:
+    """Batches of indices into ``lengths`` (N,): a seeded shuffle cut into pools of
+    ``size * pool`` items, each pool sorted by length (stably) and cut into batches of ``size``,
+    the batches then shuffled. Every index appears in exactly one batch."""
+    shuffled = rng.permutation(len(lengths))
+    batches = []
+    for start in range(0, len(shuffled), size * pool):
+        chunk = shuffled[start: start + size * pool]
+        chunk = chunk[np.argsort(lengths[chunk], kind="stable")]
+        batches.extend(chunk[k: k + size] for k in range(0, len(chunk), size))
+    return [batches[k] for k in rng.permutation(len(batches))]
+
+
+def _batch(items: Sequence[tuple[LabelledPairs, int]], device: str
+           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Inputs (B, C, G_max), truth (B, G_max), each sequence's extent ``inside`` (B, G_max) and
+    the loss mask (B, G_max: inside and valid), zero-padded to the longest."""
     length = max(video.features.inputs.shape[2] for video, _ in items)
     channels = items[0][0].features.inputs.shape[1]
     x = np.zeros((len(items), channels, length), dtype=np.float32)
     y = np.zeros((len(items), length), dtype=np.int64)
+    inside = np.zeros((len(items), length), dtype=bool)
     mask = np.zeros((len(items), length), dtype=bool)
     for b, (video, p) in enumerate(items):
         g = video.features.inputs.shape[2]
         x[b, :, :g], y[b, :g], mask[b, :g] = video.features.inputs[p], video.truth[p], video.features.valid[p]
-    return torch.from_numpy(x).to(device), torch.from_numpy(y).to(device), torch.from_numpy(mask).to(device)
+        inside[b, :g] = True
+    return tuple(torch.from_numpy(a).to(device) for a in (x, y, inside, mask))
 
 
 def _held_logits(classifier: ConnectionClassifier, held: Sequence[tuple[LabelledPairs, NDArray[np.intp]]]
