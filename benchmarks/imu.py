@@ -1,7 +1,7 @@
 """``factorasm bench imu``: the connection classifier's costs on a blocks dataset.
 
 On ``data`` (a blocks dataset folder; default the cached default twin of ``seed``), with the
-classifier recipe of ``models/duplo_blocks.toml`` (the paper's network, 10 Hz magnitudes,
+classifier recipe of ``models/duplo_blocks.toml`` (the paper's network, 5 Hz magnitudes,
 15 epochs of 4 pairs per training video):
 
 - ``prepare_s_per_video``: one video's IMU tables onto the clock, its 28 pairs' inputs and truth;
@@ -14,8 +14,8 @@ classifier recipe of ``models/duplo_blocks.toml`` (the paper's network, 10 Hz ma
   batches (``length_pool = 1``), interleaved in the same run, and their ratio;
 - ``inference``: a video's 28 pairs through the network (seconds, and pair-samples per second);
 - ``five_fold_training_estimate_s``: ``5 x (epochs x (train_pass + validation_pass) + one_off)``;
-  with ``full``, the run itself into a scratch folder (``five_fold_training_wall_s``, the sum of
-  its folds' training times, and the whole run's).
+  with ``full``, the run itself into a scratch folder on ``workers`` fold workers
+  (``five_fold_run_wall_s``, the whole run's wall time, and its folds' training seconds summed).
 
 Torch runs on ``torch.get_num_threads()`` threads (reported). Targets (issue 22): the 5-fold
 training under 15 minutes on the 2-core machine; a video's 28 pairs well under a second.
@@ -41,7 +41,8 @@ from factorasm.factors.imu.tcn import TcnConfig
 from factorasm.factors.imu.training import TrainSettings, train_classifier
 
 
-def bench_imu(seed: int = 0, data: str | Path | None = None, repeats: int = 3, full: bool = False) -> dict[str, object]:
+def bench_imu(seed: int = 0, data: str | Path | None = None, repeats: int = 3, full: bool = False,
+              workers: int = 1) -> dict[str, object]:
     """The figures of the module docstring as one JSON-ready dict."""
     if data is None:
         from factorasm.twins import cached_blocks_twin
@@ -97,11 +98,14 @@ def bench_imu(seed: int = 0, data: str | Path | None = None, repeats: int = 3, f
             5 * (settings.epochs * (best_pass["train_s"] + best_pass["validation_s"]) + one_off)),
         "targets": {"five_fold_training_s": 900, "inference_s_per_video": 1.0}}
     if full:
-        with tempfile.TemporaryDirectory() as scratch:
+        from factorasm.executors import make_executor
+
+        with tempfile.TemporaryDirectory() as scratch, make_executor("local", workers) as executor:
             began = time.perf_counter()
             train_imu(ImuPlan(Path(data), features=features, tcn=recipe.get("tcn", {}),
-                              training=recipe.get("training", {})), Path(scratch) / "run", plots=False)
+                              training=recipe.get("training", {})), Path(scratch) / "run", executor, plots=False)
             result["five_fold_run_wall_s"] = rounded(time.perf_counter() - began)
             folds = [json.loads(p.read_text()) for p in sorted((Path(scratch) / "run" / "folds").glob("*/metrics.json"))]
-            result["five_fold_training_wall_s"] = rounded(sum(f["seconds"] for f in folds))
+            result["five_fold_workers"] = workers
+            result["five_fold_training_s_summed_over_folds"] = rounded(sum(f["seconds"] for f in folds))
     return result

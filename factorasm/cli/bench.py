@@ -52,7 +52,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     options.seed_option(bench, "seed of the twin, the random problems and relabellings")
     bench.add_argument("--videos", type=int, default=None,
                        help="simulate: videos to generate (default: the default twin's 145)")
-    options.workers_option(bench, what="simulate: generating processes")
+    options.workers_option(bench, what="simulate: generating processes; imu --full: folds trained at once")
     bench.add_argument("--data", type=Path, default=None,
                        help="imu: a blocks dataset folder (default: the cached default twin of --seed)")
     bench.add_argument("--full", action="store_true", help="imu: also run the whole 5-fold train-imu and time it")
@@ -135,7 +135,7 @@ def _bench(args: argparse.Namespace) -> int:
     elif args.name == "simulate":
         result = bench.bench_simulate(args.seed, args.videos, args.workers, args.repeats)
     elif args.name == "imu":
-        result = bench.bench_imu(args.seed, args.data, args.repeats, args.full)
+        result = bench.bench_imu(args.seed, args.data, args.repeats, args.full, args.workers)
     elif args.name == "identify":
         result = bench.identification_report(model, args.seed, frames=args.frames or 600,
                                              max_actions=args.max_actions)

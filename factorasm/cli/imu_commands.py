@@ -36,6 +36,10 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                                                                     "model file's, else 10)")
     train.add_argument("--epochs", type=int, default=None, help="training epochs (default: the model file's, else 15)")
     train.add_argument("--device", default="cpu", help="torch device (default %(default)s; 'cuda' where present)")
+    train.add_argument("--executor", choices=["local", "dask"], default="local", help="where folds run")
+    options.workers_option(train, default=1, what="folds trained at once, each on cores/workers torch threads; "
+                                                   "1: one after another in this process")
+    train.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
     train.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     train.set_defaults(run=_train_imu)
 
@@ -52,6 +56,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
 
 def _train_imu(args: argparse.Namespace) -> int:
     from factorasm.assembly import load_model
+    from factorasm.executors import make_executor
     from factorasm.experiments.imu_connections import ImuPlan, train_imu
     from factorasm.experiments.run_folders import claim_folder
     from factorasm.factors.base import make_factor
@@ -68,7 +73,9 @@ def _train_imu(args: argparse.Namespace) -> int:
     claim_folder(args.out, overwrite=args.overwrite, resume=args.resume, inputs=[args.data])
     plan = ImuPlan(args.data, folds=args.folds, seed=args.seed, fold_seed=args.fold_seed, features=features,
                    tcn=dict(recipe.get("tcn", {})), training=training, device=args.device)
-    rows = train_imu(plan, args.out, resume=args.resume, plots=not args.no_plots, progress=options.progress)
+    with make_executor(args.executor, args.workers, args.scheduler) as executor:
+        rows = train_imu(plan, args.out, executor, resume=args.resume, plots=not args.no_plots,
+                         progress=options.progress)
     width = max(len(r["name"]) for r in rows)
     print(f"{'':{width}}  Accuracy       Precision      Recall         F1")
     for r in rows:

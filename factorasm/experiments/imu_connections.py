@@ -28,23 +28,28 @@ per fold, then mean +/- std over the folds, as its +/-. A metric a fold leaves u
 (precision with nothing predicted connected) is averaged over the other folds, and the cell
 says over how many. The detector (:func:`~factorasm.factors.imu.connections.speed_agreement`)
 runs at the IMU rate and is compared at the classifier's samples: its decision over each block
-of ``m`` IMU samples is the majority. A fold whose ``metrics.json`` exists is kept on
-``resume``: a crashed run loses only the fold it was in.
+of ``m`` IMU samples is the majority. The folds are independent tasks on an executor (this
+process, local worker processes, or Dask; :mod:`factorasm.executors`); their results do not
+depend on where they ran, except in the last bits of torch's multi-threaded sums (each fold
+records its thread count). A fold whose ``metrics.json`` exists is kept on ``resume``: a crashed
+run loses only the folds it was in.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from factorasm.data.format.dataset import Dataset, Video, load_dataset
 from factorasm.errors import FactorasmError
+from factorasm.executors import Executor, LocalExecutor
 from factorasm.evaluation.summaries import format_mean_std
 from factorasm.experiments.crossval import fold_groups
 from factorasm.experiments.run_folders import record_run_config
@@ -116,68 +121,152 @@ def prepare_video(dataset: Dataset, video: Video, features: FeatureSpec) -> Vide
     return VideoPairs(LabelledPairs(video.name, prepared, truth), baseline)
 
 
-def train_imu(plan: ImuPlan, out: str | Path, resume: bool = False, plots: bool = True,
-              progress: Progress = lambda message: None) -> list[dict[str, object]]:
-    """Run ``plan`` into ``out`` (module docstring); returns the summary rows."""
+@dataclass(frozen=True)
+class FoldJob:
+    """One fold's videos by name and what trains it (a picklable task of :func:`train_fold`)."""
+
+    fold: int
+    test: list[str]
+    train: list[str]
+    validation: list[str]
+    parts: tuple[str, ...]
+    features: FeatureSpec
+    tcn: dict[str, object]
+    training: dict[str, object]
+    seed: int
+    device: str
+
+
+@dataclass
+class FoldResult:
+    """A trained fold: its classifier, each test video's (logits, calibrated log-odds) (P, G),
+    and the seconds and torch threads its training took."""
+
+    classifier: object
+    odds: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
+    seconds: float
+    threads: int
+
+
+def fold_jobs(plan: ImuPlan, names: Sequence[str], parts: Sequence[str]) -> list[FoldJob]:
+    """The plan's folds: each fold's test videos; of the rest, the validation share drawn by the
+    first child of ``SeedSequence([seed, fold])``, the training seed from the second."""
+    jobs = []
+    for fold, test in enumerate(fold_groups(list(names), str(plan.folds), plan.fold_seed)):
+        rest = [n for n in names if n not in set(test)]
+        split_seed, training_seed = np.random.SeedSequence([plan.seed, fold]).spawn(2)
+        order = np.random.default_rng(split_seed).permutation(len(rest))
+        held = max(1, int(round(plan.validation_share * len(rest))))
+        jobs.append(FoldJob(fold, list(test), [rest[k] for k in sorted(order[held:])],
+                            [rest[k] for k in sorted(order[:held])], tuple(parts), plan.features, dict(plan.tcn),
+                            dict(plan.training), int(training_seed.generate_state(1)[0]), plan.device))
+    return jobs
+
+
+def train_fold(job: FoldJob, prepared: Mapping[str, VideoPairs], threads: int | None = None,
+               progress: bool = False) -> FoldResult:
+    """Train ``job``'s classifier on its training videos of ``prepared`` (chosen and calibrated
+    on its validation videos) and predict its test videos; ``threads`` sets torch's intra-op
+    threads (a worker's share of the cores) where given."""
     import torch
 
-    from factorasm.factors.imu.classifier import save_classifier
     from factorasm.factors.imu.tcn import TcnConfig
     from factorasm.factors.imu.training import TrainSettings, train_classifier
 
+    if threads is not None:
+        torch.set_num_threads(threads)
+    config = TcnConfig.from_mapping({**job.tcn, "inputs": job.features.channels})
+    started = time.perf_counter()
+    classifier = train_classifier([prepared[n].labelled for n in job.train],
+                                  [prepared[n].labelled for n in job.validation], job.parts, job.features, config,
+                                  TrainSettings.from_mapping(job.training), seed=job.seed, device=job.device,
+                                  progress=progress)
+    seconds = time.perf_counter() - started
+    odds = {}
+    for name in job.test:
+        logits = classifier.logits(prepared[name].labelled.features)
+        odds[name] = (logits, classifier.calibration(logits))
+    return FoldResult(classifier, odds, seconds, torch.get_num_threads())
+
+
+def train_imu(plan: ImuPlan, out: str | Path, executor: Executor | None = None, resume: bool = False,
+              plots: bool = True, progress: Progress = lambda message: None) -> list[dict[str, object]]:
+    """Run ``plan`` into ``out`` (module docstring), its folds on ``executor`` (default: one
+    after another in this process, with a progress bar per training); returns the summary rows.
+    Local workers share the machine's cores: each sets torch to ``cores // workers`` threads.
+    Each fold's files are written as it finishes; a fold that fails is reported after every
+    other has finished and been written (:class:`ImuRunError` naming it)."""
+    import os
+
+    from factorasm.factors.imu.tcn import TcnConfig
+    from factorasm.factors.imu.training import TrainSettings
+
     out = Path(out)
+    executor = executor or Executor()
     dataset = load_dataset(plan.data)
     if dataset.imu is None:
         raise ImuRunError(f"{plan.data}: the manifest declares no IMUs; train-imu needs a dataset with IMU tables")
     if not 0 < plan.validation_share < 1:
         raise ImuRunError(f"--validation-share must lie in (0, 1), got {plan.validation_share}")
-    config = TcnConfig.from_mapping({**plan.tcn, "inputs": plan.features.channels})
-    settings = TrainSettings.from_mapping(plan.training)
+    TcnConfig.from_mapping({**plan.tcn, "inputs": plan.features.channels})
+    TrainSettings.from_mapping(plan.training)
     record_run_config(out, plan.config(), resume, ImuRunError, "a train-imu run")
     names = [v.name for v in dataset.videos]
-    groups = fold_groups(names, str(plan.folds), plan.fold_seed)
+    jobs = fold_jobs(plan, names, dataset.imu.parts)
+    pending = [job for job in jobs if not (out / "folds" / f"fold_{job.fold}" / "metrics.json").exists()]
+    for job in jobs:
+        if job.fold not in {p.fold for p in pending}:
+            progress(f"fold {job.fold + 1}/{len(jobs)} kept from the earlier run")
     progress(f"preparing {len(names)} videos' IMU pairs ({plan.features.inputs} at {plan.features.rate_hz} Hz)")
     prepared = {v.name: prepare_video(dataset, v, plan.features) for v in dataset.videos}
-    for fold, test in enumerate(groups):
-        folder = out / "folds" / f"fold_{fold}"
-        if (folder / "metrics.json").exists():
-            progress(f"fold {fold + 1}/{len(groups)} kept from the earlier run")
+    in_process = type(executor) is Executor
+    threads = None if in_process or not isinstance(executor, LocalExecutor) else \
+        max(1, (os.cpu_count() or 1) // executor.workers)
+    failures = []
+    tasks = [(job, prepared, threads, in_process) for job in pending]  # one prepared dict: shipped once
+    finished = tqdm(executor.run(train_fold, tasks), total=len(tasks), desc="training folds", unit="fold",
+                    disable=in_process)  # in this process each training shows its own bar
+    for index, result in finished:
+        job = pending[index]
+        if isinstance(result, BaseException):
+            failures.append((job.fold, result))
+            progress(f"fold {job.fold + 1}/{len(jobs)} FAILED: {result!r}")
             continue
-        rest = [n for n in names if n not in set(test)]
-        split_seed, training_seed = np.random.SeedSequence([plan.seed, fold]).spawn(2)
-        order = np.random.default_rng(split_seed).permutation(len(rest))
-        held = max(1, int(round(plan.validation_share * len(rest))))
-        validation = [rest[k] for k in sorted(order[:held])]
-        train = [rest[k] for k in sorted(order[held:])]
-        started = time.perf_counter()
-        classifier = train_classifier([prepared[n].labelled for n in train], [prepared[n].labelled for n in validation],
-                                      dataset.imu.parts, plan.features, config, settings,
-                                      seed=int(training_seed.generate_state(1)[0]),
-                                      device=plan.device, progress=True)
-        seconds = time.perf_counter() - started
-        folder.mkdir(parents=True, exist_ok=True)
-        save_classifier(classifier, folder / "classifier.pt")
-        decided = {}
-        for name in test:
-            logits = classifier.logits(prepared[name].labelled.features)
-            log_odds = classifier.calibration(logits)
-            _write_log_odds(out / "log_odds" / f"{name}.npz", prepared[name], logits, log_odds)
-            decided[name] = log_odds > 0
-        record = {"fold": fold, "test": test, "train": train, "validation": validation, "seconds": seconds,
-                  "torch_threads": torch.get_num_threads(),
-                  "chosen_epoch": classifier.training["chosen_epoch"],
-                  "tcn": _pooled([(decided[n], prepared[n]) for n in test]),
-                  "baseline": _pooled([(prepared[n].baseline, prepared[n]) for n in test])}
-        if plots:
-            from factorasm.experiments.blocks_plots import plot_connections
-
-            plot_connections(out / "log_odds" / f"{test[0]}.npz", out / "plots" / f"{test[0]}.png")
-        atomic_write(folder / "metrics.json", json.dumps(record, indent=1))
-        progress(f"fold {fold + 1}/{len(groups)} done in {seconds:.0f} s (epoch {record['chosen_epoch']}): "
-                 f"TCN F1 {record['tcn']['f1']:.1f}, detector F1 {record['baseline']['f1']:.1f}")
-    rows = summary_rows(out, len(groups))
+        record = _write_fold(out, job, result, prepared, plots)
+        progress(f"fold {job.fold + 1}/{len(jobs)} done in {result.seconds:.0f} s on {result.threads} torch "
+                 f"threads (epoch {record['chosen_epoch']}): TCN F1 {record['tcn']['f1']:.1f}, "
+                 f"detector F1 {record['baseline']['f1']:.1f}")
+    if failures:
+        fold, error = failures[0]
+        raise ImuRunError(f"{out}: {len(failures)} fold(s) failed, first fold {fold}: {error!r}; the finished folds "
+                          f"are kept (--resume runs the rest)") from error
+    rows = summary_rows(out, len(jobs))
     atomic_write(out / "summary.csv", csv_text([["name", *COLUMNS]] + [[r["name"], *(r[m] for m in METRICS)] for r in rows]))
     return rows
+
+
+def _write_fold(out: Path, job: FoldJob, result: FoldResult, prepared: Mapping[str, VideoPairs],
+                plots: bool) -> dict[str, object]:
+    """A finished fold's classifier, its test videos' odds, plot and ``metrics.json`` (last, so
+    that a fold with a record is complete)."""
+    from factorasm.factors.imu.classifier import save_classifier
+
+    folder = out / "folds" / f"fold_{job.fold}"
+    folder.mkdir(parents=True, exist_ok=True)
+    save_classifier(result.classifier, folder / "classifier.pt")
+    for name, (logits, log_odds) in result.odds.items():
+        _write_log_odds(out / "log_odds" / f"{name}.npz", prepared[name], logits, log_odds)
+    record = {"fold": job.fold, "test": job.test, "train": job.train, "validation": job.validation,
+              "seconds": result.seconds, "torch_threads": result.threads,
+              "chosen_epoch": result.classifier.training["chosen_epoch"],
+              "tcn": _pooled([(result.odds[n][1] > 0, prepared[n]) for n in job.test]),
+              "baseline": _pooled([(prepared[n].baseline, prepared[n]) for n in job.test])}
+    if plots:
+        from factorasm.experiments.blocks_plots import plot_connections
+
+        plot_connections(out / "log_odds" / f"{job.test[0]}.npz", out / "plots" / f"{job.test[0]}.png")
+    atomic_write(folder / "metrics.json", json.dumps(record, indent=1))
+    return record
 
 
 def summary_rows(out: Path, folds: int) -> list[dict[str, object]]:

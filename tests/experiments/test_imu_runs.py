@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -87,6 +88,42 @@ def test_training_reads_only_the_folds_training_videos(twin, tmp_path, monkeypat
              for k in range(2)]
     assert len(handed) == 2 and all(not (seen & test) for seen, test in zip(handed, tests))
     assert all(seen | test == handed[0] | tests[0] for seen, test in zip(handed, tests))  # and everything else
+
+
+def test_folds_on_two_worker_processes_match_the_run_in_this_process(run, tmp_path) -> None:
+    from factorasm.executors import LocalExecutor
+
+    plan, out, rows = run
+    with LocalExecutor(2) as executor:
+        train_imu(plan, tmp_path / "run", executor, plots=False)
+    for k in range(2):
+        here, there = (json.loads((folder / "folds" / f"fold_{k}" / "metrics.json").read_text())
+                       for folder in (out, tmp_path / "run"))
+        assert [here[key] for key in ("test", "train", "validation")] == [there[key] for key in ("test", "train", "validation")]
+        assert there["torch_threads"] == max(1, (os.cpu_count() or 1) // 2)
+    for path in (out / "log_odds").glob("*.npz"):
+        with np.load(path) as a, np.load(tmp_path / "run" / "log_odds" / path.name) as b:
+            np.testing.assert_allclose(a["log_odds"], b["log_odds"], atol=1e-3)  # threads change only last bits
+
+
+def test_a_failed_fold_is_reported_after_the_others_are_written(twin, tmp_path, monkeypatch) -> None:
+    import factorasm.factors.imu.training as training
+
+    real = training.train_classifier
+
+    def second_fails(train, validation, *args, **kwargs):
+        if second_fails.calls == 1:
+            raise RuntimeError("out of memory")
+        second_fails.calls += 1
+        return real(train, validation, *args, **kwargs)
+
+    second_fails.calls = 0
+    monkeypatch.setattr(training, "train_classifier", second_fails)
+    plan = ImuPlan(twin, folds=2, seed=3, features=FeatureSpec(rate_hz=10.0), tcn=TINY, training={**QUICK, "epochs": 1})
+    with pytest.raises(ImuRunError, match=r"1 fold\(s\) failed, first fold 1: RuntimeError\('out of memory'\)"):
+        train_imu(plan, tmp_path / "run", plots=False)
+    assert (tmp_path / "run" / "folds" / "fold_0" / "metrics.json").exists()
+    assert not (tmp_path / "run" / "folds" / "fold_1").exists()
 
 
 def test_a_crashed_run_resumes_keeping_its_finished_folds(run, tmp_path) -> None:

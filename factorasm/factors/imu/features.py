@@ -43,7 +43,7 @@ class FeatureSpec:
     ``window_s`` the relative inputs' alignment window."""
 
     inputs: str = "magnitudes"
-    rate_hz: float = 10.0
+    rate_hz: float = 5.0
     window_s: float = 2.0
 
     def __post_init__(self) -> None:

@@ -18,7 +18,7 @@ receptive field is longer than a video, so without it every training sample woul
 padding's activations, which inference never sees). ``causal=False`` (the default, an
 offline recogniser) centres each kernel; ``causal=True`` pads on the left only, so sample ``g``
 sees samples ``<= g`` only. The receptive field is ``1 + 2 (k - 1) (2^L - 1)`` samples
-(:func:`receptive_field`): 3,025 for the paper's network, 302 s at the default 10 Hz.
+(:func:`receptive_field`): 3,025 for the paper's network, 605 s at the default 5 Hz.
 """
 
 from __future__ import annotations

@@ -17,13 +17,14 @@ the training fold (25 % of its videos). Here, per epoch (:func:`train_classifier
 - the validation F1 is pooled over the valid samples of ``validation_pairs`` pairs of each
   validation video, drawn once.
 
-Sub-sampling pairs is the one departure from the paper, for time: 28 pairs of 145 two-minute
-videos at 10 Hz are 5.8 million pair-samples, a minute and more per epoch on two cores; the
-measured cost is in ``factorasm bench imu``. After selection, the Platt scaling of the logits
-(:func:`~factorasm.factors.imu.classifier.fit_calibration`) is fitted on every valid sample of
-every validation pair. The history records, per epoch, the training loss, the validation F1
-and the seconds of the training and validation passes. Everything random (initial weights, dropout, pair draws) follows
-``seed``; training never reads a video it is not given.
+Sub-sampling pairs is the one departure from the paper, for time: all 28 pairs of 145
+two-minute videos at 10 Hz are 5.8 million pair-samples, a minute and more per epoch on two
+cores; the measured cost is in ``factorasm bench imu``. After selection, the Platt scaling of
+the logits (:func:`~factorasm.factors.imu.classifier.fit_calibration`) is fitted on every valid
+sample of every validation pair. The history records, per epoch, the training loss, the
+validation F1 and the seconds of the training and validation passes. Everything random
+(initial weights, dropout, pair draws, batches) follows ``seed``; training never reads a video
+it is not given.
 """
 
 from __future__ import annotations
