@@ -199,7 +199,7 @@ def train_imu(plan: ImuPlan, out: str | Path, executor: Executor | None = None, 
     import os
 
     from factorasm.factors.imu.tcn import TcnConfig
-    from factorasm.factors.imu.training import TrainSettings
+    from factorasm.factors.imu.training import TrainSettings, check_device
 
     out = Path(out)
     executor = executor or Executor()
@@ -210,6 +210,7 @@ def train_imu(plan: ImuPlan, out: str | Path, executor: Executor | None = None, 
         raise ImuRunError(f"--validation-share must lie in (0, 1), got {plan.validation_share}")
     TcnConfig.from_mapping({**plan.tcn, "inputs": plan.features.channels})
     TrainSettings.from_mapping(plan.training)
+    check_device(plan.device)
     record_run_config(out, plan.config(), resume, ImuRunError, "a train-imu run")
     names = [v.name for v in dataset.videos]
     jobs = fold_jobs(plan, names, dataset.imu.parts)

@@ -230,3 +230,10 @@ def test_labelled_intervals_count_a_many_row_action_once(twin) -> None:
         sequence = state_sequence(video.labels, dataset.model)
         wrong = [sequence[min(int(np.searchsorted(per_row, t, side="right")), len(sequence) - 1)] for t in ends + 1e-6]
         assert wrong != states[1:]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="the refusal is of a CUDA device this machine lacks")
+def test_train_imu_refuses_a_device_it_lacks_before_writing_a_run(twin, tmp_path, capsys) -> None:
+    assert main(["train-imu", str(twin), "--out", str(tmp_path / "run"), "--device", "cuda"]) == 2
+    assert "device 'cuda': torch sees no CUDA device here; devices here: cpu" in capsys.readouterr().err
+    assert not (tmp_path / "run" / "config.json").exists()

@@ -318,3 +318,19 @@ def test_observations_move_to_a_frame_grid_by_the_nearest_sample() -> None:
     np.testing.assert_array_equal(moved.log_odds[moved.valid[:, 0], 0], [0.0, 0.0, 1.0, 3.0, 9.0])
     with pytest.raises(FactorConfigError, match="sample times must be"):
         on_frames(observations, samples[::-1], frames)
+
+
+def test_a_device_torch_cannot_use_is_a_typed_error_naming_the_devices_here() -> None:
+    from factorasm.factors.imu.training import check_device
+
+    assert check_device("cpu") == torch.device("cpu")
+    with pytest.raises(ImuSignalError, match=r"device 'gpu' is not a torch device .*devices here: cpu"):
+        check_device("gpu")
+    with pytest.raises(ImuSignalError, match=r"only cpu and cuda are supported"):
+        check_device("meta")
+    if not torch.cuda.is_available():
+        with pytest.raises(ImuSignalError, match=r"device 'cuda': torch sees no CUDA device here; devices here: cpu"):
+            check_device("cuda")
+    else:
+        with pytest.raises(ImuSignalError, match=r"CUDA devices; devices here"):
+            check_device(f"cuda:{torch.cuda.device_count()}")

@@ -90,6 +90,7 @@ def train_classifier(train: Sequence[LabelledPairs], validation: Sequence[Labell
         raise ImuSignalError(f"the TCN reads {config.inputs} channels, {features.inputs!r} inputs have {features.channels}")
     if not train or not validation:
         raise ImuSignalError(f"training needs training and validation videos, got {len(train)} and {len(validation)}")
+    check_device(device)
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     network = ConnectionTcn(config).to(device)
@@ -127,6 +128,24 @@ def train_classifier(train: Sequence[LabelledPairs], validation: Sequence[Labell
                 "history": history, "train_videos": [v.name for v in train],
                 "validation_videos": [v.name for v in validation], "device": device}
     return ConnectionClassifier(network, features, tuple(parts), calibration, training)
+
+
+def check_device(device: str) -> torch.device:
+    """``device`` as a torch device this process can use; else an :class:`ImuSignalError` saying
+    why and which devices are here ("cpu", and "cuda" / "cuda:K" where torch sees a GPU)."""
+    here = ["cpu"] + ([f"cuda:{k}" for k in range(torch.cuda.device_count())] if torch.cuda.is_available() else [])
+    try:
+        chosen = torch.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ImuSignalError(f"device {device!r} is not a torch device ({error}); devices here: {', '.join(here)}") from None
+    if chosen.type == "cuda" and not torch.cuda.is_available():
+        raise ImuSignalError(f"device {device!r}: torch sees no CUDA device here; devices here: {', '.join(here)}")
+    if chosen.type == "cuda" and chosen.index is not None and chosen.index >= torch.cuda.device_count():
+        raise ImuSignalError(f"device {device!r}: there are {torch.cuda.device_count()} CUDA devices; "
+                             f"devices here: {', '.join(here)}")
+    if chosen.type not in ("cpu", "cuda"):
+        raise ImuSignalError(f"device {device!r}: only cpu and cuda are supported; devices here: {', '.join(here)}")
+    return chosen
 
 
 def _draw(rng: np.random.Generator, total: int, wanted: int | None) -> NDArray[np.intp]:
