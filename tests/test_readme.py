@@ -147,23 +147,41 @@ IMU_RECORDS = ROOT / "benchmarks" / "results" / "imu_connections"
 
 def test_the_readme_connection_table_is_the_recorded_runs_summary():
     """The IMU section's table (header 'connection classifier'): its seed-0 rows are
-    seed0_magnitudes/summary.csv, its seed-1 rows seed1_magnitudes/summary.csv."""
+    seed0/summary.csv, its seed-1 rows seed1/summary.csv."""
     found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0][0] == "connection classifier"]
     assert len(found) == 1
     table = as_summary(found[0])
-    seed0, seed1 = (csv_summary(IMU_RECORDS / f"seed{k}_magnitudes" / "summary.csv") for k in (0, 1))
-    columns = {"Accuracy": "Accuracy", "Precision": "Precision", "Recall": "Recall", "F1": "F1"}
+    seed0, seed1 = (csv_summary(IMU_RECORDS / f"seed{k}" / "summary.csv") for k in (0, 1))
+    columns = ("Accuracy", "Precision", "Recall", "F1")
     for name in ("TCN (magnitudes, ours)", "speed agreement (training-free)", "TCN (paper)"):
         assert table[name] == {c: seed0[name][c] for c in columns}
     assert table["*seed 1, no setting chosen on it:* TCN (magnitudes)"] == seed1["TCN (magnitudes, ours)"]
     assert table["*seed 1:* speed agreement"] == seed1["speed agreement (training-free)"]
-    relative = csv_summary(IMU_RECORDS / "seed0_relative" / "summary.csv")
-    assert table["*seed 0, relative inputs:* TCN (relative)"] == relative["TCN (relative, ours)"]
+
+
+def test_the_readme_calibration_table_is_the_recorded_seed_2_runs():
+    """The table of recipes tried on seed 2 (header 'recipe, on seed 2'): each row's TCN F1 and
+    IMU-only edit are its record's, and its training seconds the sum over its folds."""
+    found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0][0] == "recipe, on seed 2"]
+    assert len(found) == 1
+    header, *rows = found[0]
+    assert header[1:] == ["TCN F1", "IMU-only edit", "5-fold training"]
+    folders = {"10 Hz magnitudes": "mag10", "5 Hz magnitudes (the default)": "mag5",
+               "5 Hz relative": "rel5", "5 Hz magnitudes, causal": "causal5"}
+    assert [r[0] for r in rows] == list(folders)
+    for name, f1, edit, seconds in rows:
+        record = IMU_RECORDS / "calibration_seed2" / folders[name]
+        summary = csv_summary(record / "summary.csv")
+        tcn = next(row for key, row in summary.items() if key.startswith("TCN (") and "paper" not in key)
+        assert f1.replace(" ± ", "+/-") == tcn["F1"]
+        assert edit.replace(" ± ", "+/-") == json.loads((record / "imu_assembly.json").read_text())[0]["edit"]
+        total = sum(json.loads(p.read_text())["seconds"] for p in (record / "folds").glob("fold_*.json"))
+        assert seconds.split(" s")[0].replace(",", "") == f"{total:.0f}"
 
 
 def test_the_readme_imu_only_rows_are_the_recorded_rows():
     found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0] == ["IMU only", "assembly edit"]]
     assert len(found) == 1
     readme = [cell.replace(" ± ", "+/-") for _, cell in found[0][1:]]
-    recorded = json.loads((IMU_RECORDS / "seed0_magnitudes" / "imu_assembly.json").read_text())
+    recorded = json.loads((IMU_RECORDS / "seed0" / "imu_assembly.json").read_text())
     assert readme == [row["edit"] for row in recorded]
