@@ -166,3 +166,30 @@ def test_the_skin_mask_removes_a_synthetic_hand_and_no_brick_colour() -> None:
         assert grown[hand].all() and grown.sum() > hand.sum() and not grown[:, :10].any()
     with pytest.raises(ImageGeometryError, match=r"takes an \(H, W, 3\) uint8 RGB image, got \(60, 80, 3\) float64"):
         skin_mask(image.astype(np.float64))
+
+
+def test_the_table_plane_is_found_under_bricks_and_its_absence_is_an_error() -> None:
+    from factorasm.factors.image.table import above_table, fit_table
+
+    camera = _camera(4)
+    tilted = np.eye(4)
+    tilted[:3, :3] = so3_exp(np.array([0.03, -0.02, 0.0]))  # a loosely calibrated camera: the table tilts
+    tilted = OVERHEAD @ tilted
+    shapes = _shapes()
+    bricks = [(shapes["brick_2x4"], _flat(0.02, 0.01, 0.4)), (shapes["brick_2x2"], _flat(-0.05, 0.03))]
+    tilted_camera = ImageCamera(camera.width, camera.height, camera.K, camera.distortion, tilted, 4)
+    bricks_image = render(tilted_camera, bricks)
+    rays = tilted_camera.rays()
+    # the table z = 0 seen by the tilted camera: depth along each ray to the plane, as camera z
+    origin, directions = tilted[:3, 3], rays @ tilted[:3, :3].T
+    table_depth = (-origin[2] / directions[..., 2]) * rays[..., 2]
+    depth = np.where(bricks_image.brick >= 0, bricks_image.depth, table_depth)
+    depth[::7, ::5] = 0.0  # holes: no reading
+    table = fit_table(tilted_camera, depth, seed=3)
+    expected_normal = tilted[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # world up in the camera frame
+    assert np.degrees(np.arccos(min(1.0, table.normal @ expected_normal))) < 0.01
+    assert table.offset == pytest.approx(expected_normal @ (tilted[:3, :3].T @ -origin), abs=1e-6)
+    above = above_table(tilted_camera, depth, table)
+    np.testing.assert_array_equal(above, (bricks_image.brick >= 0) & (depth > 0))
+    with pytest.raises(ImageGeometryError, match=r"the best plane holds .*% of the \d+ pixels with depth"):
+        fit_table(tilted_camera, np.random.default_rng(0).uniform(0.3, 0.6, camera.shape), seed=0)
