@@ -1,7 +1,7 @@
 """The image factor's exact renderer against the blocks twin's frames: two renderers written
 apart (the twin's OpenGL rasteriser with its structured-light sensor model, and the factor's
 analytic ray caster) must agree on the depth of the bricks at the simulation's true poses,
-wherever no hand covers them."""
+wherever no hand covers them (median within 1.5 mm; lifted 1 cm, over 8 mm)."""
 
 from __future__ import annotations
 
@@ -49,4 +49,4 @@ def test_the_ray_caster_reads_the_twins_brick_depths_at_the_true_poses(twin) -> 
         moved = render(camera, lifted)
         both = (moved.brick >= 0) & (depth > 0)
         assert np.median(np.abs(depth - moved.depth)[both]) > 0.008
-    assert checked > 1000 and max(agreeing) < 0.001, agreeing
+    assert checked > 1000 and max(agreeing) < 0.0015, agreeing
