@@ -193,3 +193,28 @@ def test_the_table_plane_is_found_under_bricks_and_its_absence_is_an_error() -> 
     np.testing.assert_array_equal(above, (bricks_image.brick >= 0) & (depth > 0))
     with pytest.raises(ImageGeometryError, match=r"the best plane holds .*% of the \d+ pixels with depth"):
         fit_table(tilted_camera, np.random.default_rng(0).uniform(0.3, 0.6, camera.shape), seed=0)
+
+
+def _twin_imports(source: str) -> list[str]:
+    """The modules under factorasm.twins that a module's source imports."""
+    import ast
+
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+            [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+        found += [name for name in names if name.startswith("factorasm.twins")]
+    return found
+
+
+def test_the_image_factor_imports_nothing_of_the_twins_renderer_or_sensor_model() -> None:
+    from pathlib import Path
+
+    import factorasm.factors.image as image
+
+    modules = sorted(Path(image.__file__).parent.glob("*.py"))
+    assert len(modules) >= 5
+    assert {m.name: _twin_imports(m.read_text()) for m in modules} == {m.name: [] for m in modules}
+    # the control: the scan sees an import of the twin's renderer, however it is written
+    assert _twin_imports("from factorasm.twins.blocks.rgbd import SceneRenderer\nimport factorasm.twins.blocks.shaders") == \
+        ["factorasm.twins.blocks.rgbd", "factorasm.twins.blocks.shaders"]
