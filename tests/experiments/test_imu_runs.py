@@ -99,7 +99,8 @@ def test_folds_on_two_worker_processes_match_the_run_in_this_process(run, tmp_pa
     for k in range(2):
         here, there = (json.loads((folder / "folds" / f"fold_{k}" / "metrics.json").read_text())
                        for folder in (out, tmp_path / "run"))
-        assert [here[key] for key in ("test", "train", "validation")] == [there[key] for key in ("test", "train", "validation")]
+        for key in ("test", "train", "validation"):
+            assert here[key] == there[key]
         assert there["torch_threads"] == max(1, (os.cpu_count() or 1) // 2)
     for path in (out / "log_odds").glob("*.npz"):
         with np.load(path) as a, np.load(tmp_path / "run" / "log_odds" / path.name) as b:

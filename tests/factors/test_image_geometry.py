@@ -216,5 +216,5 @@ def test_the_image_factor_imports_nothing_of_the_twins_renderer_or_sensor_model(
     assert len(modules) >= 5
     assert {m.name: _twin_imports(m.read_text()) for m in modules} == {m.name: [] for m in modules}
     # the control: the scan sees an import of the twin's renderer, however it is written
-    assert _twin_imports("from factorasm.twins.blocks.rgbd import SceneRenderer\nimport factorasm.twins.blocks.shaders") == \
-        ["factorasm.twins.blocks.rgbd", "factorasm.twins.blocks.shaders"]
+    planted = "from factorasm.twins.blocks.rgbd import SceneRenderer\nimport factorasm.twins.blocks.shaders"
+    assert _twin_imports(planted) == ["factorasm.twins.blocks.rgbd", "factorasm.twins.blocks.shaders"]

@@ -17,8 +17,8 @@ def twin(tmp_path_factory):
     from factorasm.experiments.simulate import simulate_twin
 
     root = tmp_path_factory.mktemp("image") / "twin"
-    simulate_twin("duplo-blocks", root, seed=11, knobs={"videos": "1", "keyframed_videos": "1"}, small=True,
-                  workers=1, bar=False)
+    knobs = {"videos": "1", "keyframed_videos": "1", "stored_rate_hz": "0.05"}
+    simulate_twin("duplo-blocks", root, seed=11, knobs=knobs, small=True, workers=1, bar=False)
     return root
 
 

@@ -7,4 +7,5 @@ from factorasm.factors.image.bricks import BrickShape, ImageGeometryError, brick
 from factorasm.factors.image.camera import ImageCamera
 from factorasm.factors.image.raycast import RayHits, Rendering, cast_rays, render
 
-__all__ = ["BrickShape", "ImageCamera", "ImageGeometryError", "RayHits", "Rendering", "brick_shapes", "cast_rays", "render"]
+__all__ = ["BrickShape", "ImageCamera", "ImageGeometryError", "RayHits", "Rendering", "brick_shapes", "cast_rays",
+           "render"]

@@ -146,4 +146,5 @@ def render(camera: ImageCamera, bricks: Sequence[PlacedBrick]) -> Rendering:
     hits = cast_rays(world[:3, 3], rays @ world[:3, :3].T, bricks)
     depth = np.where(np.isfinite(hits.distance), hits.distance * rays[:, 2], 0.0)
     rows, columns = camera.shape
-    return Rendering(depth.reshape(rows, columns), hits.brick.reshape(rows, columns), hits.normal.reshape(rows, columns, 3))
+    return Rendering(depth.reshape(rows, columns), hits.brick.reshape(rows, columns),
+                     hits.normal.reshape(rows, columns, 3))
