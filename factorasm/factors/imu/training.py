@@ -13,8 +13,8 @@ the training fold (25 % of its videos). Here, per epoch (:func:`train_classifier
   each pool sorted by length, and run in shuffled order (bucketing by length, as sequence
   models commonly batch): video lengths on the blocks twin vary from 1 to 7 minutes, so random
   batches of 16 are about 45 % padding, pools of 8 batches about 14 %, and random batches'
-  training pass takes 1.15x as long (``factorasm bench imu``; ``length_pool = 1`` is random
-  batching);
+  training pass took 1.15x and 1.43x as long in two runs of ``factorasm bench imu``
+  (``length_pool = 1`` is random batching);
 - the validation F1 is pooled over the valid samples of ``validation_pairs`` pairs of each
   validation video, drawn once.
 
