@@ -42,6 +42,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,6 +64,9 @@ from factorasm.factors.imu.connections import (
 from factorasm.factors.imu.features import FeatureSpec, LabelledPairs, pair_features
 from factorasm.factors.imu.signals import common_clock
 from factorasm.files import atomic_write, csv_text, library_versions
+
+if TYPE_CHECKING:
+    from factorasm.factors.imu.classifier import ConnectionClassifier
 
 PAPER_TCN = {"accuracy": "92.8+/-1.5", "precision": "87.1+/-3.1", "recall": "93.6+/-1.8", "f1": "90.2+/-1.6"}
 """The paper's connection figures (Sec. V-B), per cent."""
@@ -142,7 +146,7 @@ class FoldResult:
     """A trained fold: its classifier, each test video's (logits, calibrated log-odds) (P, G),
     and the seconds and torch threads its training took."""
 
-    classifier: object
+    classifier: ConnectionClassifier
     odds: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
     seconds: float
     threads: int
@@ -153,7 +157,8 @@ def fold_jobs(plan: ImuPlan, names: Sequence[str], parts: Sequence[str]) -> list
     first child of ``SeedSequence([seed, fold])``, the training seed from the second."""
     jobs = []
     for fold, test in enumerate(fold_groups(list(names), str(plan.folds), plan.fold_seed)):
-        rest = [n for n in names if n not in set(test)]
+        tested = set(test)
+        rest = [n for n in names if n not in tested]
         split_seed, training_seed = np.random.SeedSequence([plan.seed, fold]).spawn(2)
         order = np.random.default_rng(split_seed).permutation(len(rest))
         held = max(1, int(round(plan.validation_share * len(rest))))
@@ -214,12 +219,15 @@ def train_imu(plan: ImuPlan, out: str | Path, executor: Executor | None = None, 
     record_run_config(out, plan.config(), resume, ImuRunError, "a train-imu run")
     names = [v.name for v in dataset.videos]
     jobs = fold_jobs(plan, names, dataset.imu.parts)
-    pending = [job for job in jobs if not (out / "folds" / f"fold_{job.fold}" / "metrics.json").exists()]
+    pending = []
     for job in jobs:
-        if job.fold not in {p.fold for p in pending}:
+        if (out / "folds" / f"fold_{job.fold}" / "metrics.json").exists():
             progress(f"fold {job.fold + 1}/{len(jobs)} kept from the earlier run")
-    progress(f"preparing {len(names)} videos' IMU pairs ({plan.features.inputs} at {plan.features.rate_hz} Hz)")
-    prepared = {v.name: prepare_video(dataset, v, plan.features) for v in dataset.videos}
+        else:
+            pending.append(job)
+    if pending:
+        progress(f"preparing {len(names)} videos' IMU pairs ({plan.features.inputs} at {plan.features.rate_hz} Hz)")
+    prepared = {v.name: prepare_video(dataset, v, plan.features) for v in dataset.videos} if pending else {}
     in_process = type(executor) is Executor
     threads = None if in_process or not isinstance(executor, LocalExecutor) else \
         max(1, (os.cpu_count() or 1) // executor.workers)
