@@ -164,8 +164,23 @@ def test_the_skin_mask_removes_a_synthetic_hand_and_no_brick_colour() -> None:
         assert (mask == hand).all(), tone
         grown = skin_mask(shown, grow=2)
         assert grown[hand].all() and grown.sum() > hand.sum() and not grown[:, :10].any()
-    with pytest.raises(ImageGeometryError, match=r"takes an \(H, W, 3\) uint8 RGB image, got \(60, 80, 3\) float64"):
+    with pytest.raises(ImageGeometryError, match=r"image must be an \(H, W, 3\) uint8 RGB array, got shape "
+                                                 r"\(60, 80, 3\) float64"):
         skin_mask(image.astype(np.float64))
+
+
+def test_the_skin_mask_that_knows_the_brick_colours_keeps_a_lit_red_brick_and_the_hand() -> None:
+    from factorasm.factors.image.skin import colour_hue, skin_mask
+
+    model = load_model("duplo_blocks")
+    hues = sorted({colour_hue(colour) for colour in model.part_colors.values()})
+    image = np.zeros((40, 80, 3), dtype=np.uint8)
+    image[:, :40] = [240, 160, 158]  # a red brick in highlight, as the twin's held bricks look
+    image[:, 40:] = [141, 85, 36]  # dark skin
+    assert skin_mask(image, grow=0).all()  # the control: the YCbCr box alone takes the brick
+    knowing = skin_mask(image, grow=0, brick_hues=hues)
+    assert not knowing[:, :40].any() and knowing[:, 40:].all()
+    assert abs(colour_hue((0.788235294117647, 0.10196078431372549, 0.03529411764705882)) - 5.3) < 1.5  # (26 - 9) / (201 - 9) 60 deg
 
 
 def test_the_table_plane_is_found_under_bricks_and_its_absence_is_an_error() -> None:

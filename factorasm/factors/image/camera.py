@@ -95,28 +95,39 @@ class ImageCamera:
         pixels, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), self.K, self.distortion)
         return pixels.reshape(-1, 2)
 
+    def pixels(self, points_camera: Array) -> Array:
+        """(..., 2) ``(u, v)`` pixel coordinates at this camera's scale of (..., 3) camera-frame
+        points with Z > 0 (the module docstring's model, in numpy; :meth:`project` is OpenCV's)."""
+        points = np.asarray(points_camera, dtype=np.float64)
+        normalised = (points[..., :2] / points[..., 2:3]).reshape(-1, 2)
+        distorted = distort(normalised, self.distortion, jacobian=False)[0]
+        full = distorted * np.diag(self.K)[:2] + self.K[:2, 2]
+        return ((full - (self.scale - 1) / 2) / self.scale).reshape(*points.shape[:-1], 2)
+
     def to_camera(self, points_world: Array) -> Array:
         """(N, 3) points of the world in the camera frame."""
         world_camera = self.T_world_camera
         return (np.asarray(points_world, dtype=np.float64) - world_camera[:3, 3]) @ world_camera[:3, :3]
 
 
-def distort(points: Array, distortion: Array) -> tuple[Array, Array]:
+def distort(points: Array, distortion: Array, jacobian: bool = True) -> tuple[Array, Array | None]:
     """(N, 2) distorted normalised coordinates of (N, 2) undistorted ones, and the (N, 2, 2)
-    Jacobians ``d(x_d, y_d) / d(x, y)`` (module docstring's model)."""
+    Jacobians ``d(x_d, y_d) / d(x, y)`` (module docstring's model; None unless ``jacobian``)."""
     k1, k2, p1, p2, k3 = distortion
     x, y = points[:, 0], points[:, 1]
     r2 = x * x + y * y
     radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    slope = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r^2
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    jacobian = np.empty((len(points), 2, 2))
-    jacobian[:, 0, 0] = radial + 2 * x * x * slope + 2 * p1 * y + 6 * p2 * x
-    jacobian[:, 0, 1] = 2 * x * y * slope + 2 * p1 * x + 2 * p2 * y
-    jacobian[:, 1, 0] = 2 * x * y * slope + 2 * p1 * x + 2 * p2 * y
-    jacobian[:, 1, 1] = radial + 2 * y * y * slope + 6 * p1 * y + 2 * p2 * x
-    return np.stack([xd, yd], axis=1), jacobian
+    if not jacobian:
+        return np.stack([xd, yd], axis=1), None
+    slope = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r^2
+    jacobians = np.empty((len(points), 2, 2))
+    jacobians[:, 0, 0] = radial + 2 * x * x * slope + 2 * p1 * y + 6 * p2 * x
+    jacobians[:, 0, 1] = 2 * x * y * slope + 2 * p1 * x + 2 * p2 * y
+    jacobians[:, 1, 0] = 2 * x * y * slope + 2 * p1 * x + 2 * p2 * y
+    jacobians[:, 1, 1] = radial + 2 * y * y * slope + 6 * p1 * y + 2 * p2 * x
+    return np.stack([xd, yd], axis=1), jacobians
 
 
 def undistort(distorted: Array, distortion: Array, iterations: int = 20, tolerance: float = 1e-12) -> Array:

@@ -45,7 +45,7 @@ class RayHits:
 
 def cast_rays(origin: Array, directions: Array, bricks: Sequence[PlacedBrick]) -> RayHits:
     """The first hit of each ray ``origin + t directions[n]`` (world frame, (N, 3) unit
-    directions) among ``bricks`` (module docstring)."""
+    directions; ``origin`` (3,) shared or (N, 3) one per ray) among ``bricks`` (module docstring)."""
     directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
     n = len(directions)
     distance = np.full(n, np.inf)
@@ -63,18 +63,23 @@ def cast_rays(origin: Array, directions: Array, bricks: Sequence[PlacedBrick]) -
 
 
 def _first_hit(o: Array, d: Array, shape: BrickShape) -> tuple[Array, Array]:
-    """Distances (N,) and part-frame normals (N, 3) of the first surface of one brick."""
+    """Distances (N,) and part-frame normals (N, 3) of the first surface of one brick; the studs
+    on a trailing axis (N, K) of their own."""
     t, normal = _box(o, d, np.array([-shape.half_x, -shape.half_y, 0.0]),
                      np.array([shape.half_x, shape.half_y, shape.height]))
+    o = np.broadcast_to(o, d.shape)
+    rel = o[:, None, :2] - shape.studs[None]  # (N, K, 2) ray origins from each stud's axis
+    oz = o[:, 2:3]
     bottom, top = shape.height, shape.height + shape.stud_height
-    for centre in shape.studs:
-        rel = o[:2] - centre
-        for candidate, local in (_wall(rel, o[2], d, shape.stud_radius, bottom, top, outer=True),
-                                 _wall(rel, o[2], d, shape.stud_hole_radius, bottom, top, outer=False),
-                                 _ring(rel, o[2], d, shape.stud_hole_radius, shape.stud_radius, top)):
-            closer = candidate < t
-            t = np.where(closer, candidate, t)
-            normal[closer] = local[closer]
+    for candidates, normals in (_wall(rel, oz, d, shape.stud_radius, bottom, top, outer=True),
+                                _wall(rel, oz, d, shape.stud_hole_radius, bottom, top, outer=False),
+                                _ring(rel, oz, d, shape.stud_hole_radius, shape.stud_radius, top)):
+        stud = np.argmin(candidates, axis=1)
+        rows = np.arange(len(d))
+        candidate = candidates[rows, stud]
+        closer = candidate < t
+        t = np.where(closer, candidate, t)
+        normal[closer] = normals[rows, stud][closer]
     return t, normal
 
 
@@ -93,38 +98,43 @@ def _box(o: Array, d: Array, low: Array, high: Array) -> tuple[Array, Array]:
     return np.where(hit, t_in, np.inf), normal
 
 
-def _wall(rel: Array, oz: float, d: Array, radius: float, bottom: float, top: float,
+def _wall(rel: Array, oz: Array, d: Array, radius: float, bottom: float, top: float,
           outer: bool) -> tuple[Array, Array]:
     """Where the ray enters the tube's solid through a vertical cylinder wall of ``radius``
-    about the stud's axis (``rel`` the origin's xy from it): from outside (``outer``, the
-    smaller root) or from the hole (the larger root); the normal points into the ray's side."""
-    a = d[:, 0] ** 2 + d[:, 1] ** 2
-    b = 2 * (rel[0] * d[:, 0] + rel[1] * d[:, 1])
-    c = rel[0] ** 2 + rel[1] ** 2 - radius ** 2
+    about each stud's axis (``rel`` (N, K, 2) the origin's xy from it, ``oz`` (N, 1) its
+    height): from outside (``outer``, the smaller root) or from the hole (the larger root);
+    distances (N, K) and normals (N, K, 3) pointing into the ray's side."""
+    dx, dy = d[:, None, 0], d[:, None, 1]
+    a = dx ** 2 + dy ** 2
+    b = 2 * (rel[..., 0] * dx + rel[..., 1] * dy)
+    c = rel[..., 0] ** 2 + rel[..., 1] ** 2 - radius ** 2
     disc = b * b - 4 * a * c
     ok = (a > 1e-18) & (disc >= 0)
     root = np.sqrt(np.where(ok, disc, 0.0))
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(ok, (-b - root) / (2 * a) if outer else (-b + root) / (2 * a), np.inf)
-    z = oz + np.where(np.isfinite(t), t, 0.0) * d[:, 2]
+    safe = np.where(np.isfinite(t), t, 0.0)
+    z = oz + safe * d[:, None, 2]
     t = np.where(np.isfinite(t) & (t > 0) & (z >= bottom) & (z <= top), t, np.inf)
     finite = np.isfinite(t)
-    point = rel + np.where(finite, t, 0.0)[:, None] * d[:, :2]
-    radial = np.zeros_like(d)
-    radial[finite, :2] = point[finite] / radius
+    point = rel + np.where(finite, t, 0.0)[..., None] * d[:, None, :2]
+    radial = np.zeros((*t.shape, 3))
+    radial[..., :2] = np.where(finite[..., None], point / radius, 0.0)
     return t, radial if outer else -radial
 
 
-def _ring(rel: Array, oz: float, d: Array, inner: float, outer: float, top: float) -> tuple[Array, Array]:
-    """Where the ray enters the tube's top ring ``inner <= rho <= outer`` at ``z = top`` from above."""
+def _ring(rel: Array, oz: Array, d: Array, inner: float, outer: float, top: float) -> tuple[Array, Array]:
+    """Where the ray enters each tube's top ring ``inner <= rho <= outer`` at ``z = top`` from
+    above: distances (N, K) and normals (N, K, 3)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(d[:, 2] < 0, (top - oz) / d[:, 2], np.inf)
+        t = np.where(d[:, 2] < 0, (top - oz[:, 0]) / d[:, 2], np.inf)[:, None]  # (N, 1)
     finite = np.isfinite(t) & (t > 0)
     safe = np.where(finite, t, 0.0)
-    rho2 = np.where(finite, (rel[0] + safe * d[:, 0]) ** 2 + (rel[1] + safe * d[:, 1]) ** 2, np.inf)
+    rho2 = np.where(finite, (rel[..., 0] + safe * d[:, None, 0]) ** 2 + (rel[..., 1] + safe * d[:, None, 1]) ** 2,
+                    np.inf)
     t = np.where(finite & (rho2 >= inner ** 2) & (rho2 <= outer ** 2), t, np.inf)
-    normal = np.zeros_like(d)
-    normal[:, 2] = 1.0
+    normal = np.zeros((*t.shape, 3))
+    normal[..., 2] = 1.0
     return t, normal
 
 
