@@ -57,3 +57,13 @@ def small_duplo_dict() -> dict:
 @pytest.fixture(scope="session")
 def small_duplo() -> AssemblyModel:
     return model_from_dict(small_duplo_dict(), "duplo_small")
+
+
+def sparse_blocks_twin(root: Path, seed: int, videos: int) -> Path:
+    """A small blocks twin of ``videos`` keyframed videos, its frames stored every 20 s (plus the
+    keyframes), in ``root``: the image factor's test data."""
+    from factorasm.experiments.simulate import simulate_twin
+
+    knobs = {"videos": str(videos), "keyframed_videos": str(videos), "stored_rate_hz": "0.05"}
+    simulate_twin("duplo-blocks", root, seed=seed, knobs=knobs, small=True, workers=1, bar=False)
+    return root

@@ -26,6 +26,8 @@ BENCHMARKS = {
     "crossval": "the full 18-fold run on 1 and 2 local workers and a 2-worker Dask LocalCluster",
     "simulate": "time and disk of the DUPLO blocks twin, per video and in all, and the renderer's costs",
     "imu": "the IMU connection classifier: training time per epoch, inference pair-samples/s, the 5-fold wall time",
+    "image": "the image factor: renders/s of its renderer beside the exact one, seconds per registration and per "
+             "keyframe, the whole scoring run's wall time",
 }
 """Each benchmark (a module of ``benchmarks/``) and what it measures."""
 REFERENCE_SIZES = ((1000, 30, 30), (300, 100, 100))
@@ -52,10 +54,12 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     options.seed_option(bench, "seed of the twin, the random problems and relabellings")
     bench.add_argument("--videos", type=int, default=None,
                        help="simulate: videos to generate (default: the default twin's 145)")
-    options.workers_option(bench, what="simulate: generating processes; imu --full: folds trained at once")
+    options.workers_option(bench, what="simulate: generating processes; imu --full: folds trained at once; "
+                                        "image --full: videos scored at once")
     bench.add_argument("--data", type=Path, default=None,
-                       help="imu: a blocks dataset folder (default: the cached default twin of --seed)")
-    bench.add_argument("--full", action="store_true", help="imu: also run the whole 5-fold train-imu and time it")
+                       help="imu, image: a blocks dataset folder (default: the cached default twin of --seed)")
+    bench.add_argument("--full", action="store_true", help="imu: also run the whole 5-fold train-imu and time it; "
+                                                           "image: also score the whole dataset and time it")
     options.json_option(bench)
     bench.set_defaults(run=_bench)
 
@@ -136,6 +140,8 @@ def _bench(args: argparse.Namespace) -> int:
         result = bench.bench_simulate(args.seed, args.videos, args.workers, args.repeats)
     elif args.name == "imu":
         result = bench.bench_imu(args.seed, args.data, args.repeats, args.full, args.workers)
+    elif args.name == "image":
+        result = bench.bench_image(args.seed, args.data, args.repeats, args.full, args.workers)
     elif args.name == "identify":
         result = bench.identification_report(model, args.seed, frames=args.frames or 600,
                                              max_actions=args.max_actions)

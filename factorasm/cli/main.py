@@ -20,6 +20,7 @@ from factorasm.cli import (
     bench,
     crossval_commands,
     data_commands,
+    image_commands,
     imu_commands,
     options,
     pipeline_commands,
@@ -28,7 +29,7 @@ from factorasm.cli import (
 from factorasm.errors import FactorasmError
 
 GROUPS = (assembly_commands, data_commands, crossval_commands, pipeline_commands, segment_commands, imu_commands,
-          bench)
+          image_commands, bench)
 """The command groups, in the order ``factorasm --help`` lists their commands."""
 
 

@@ -10,8 +10,10 @@ import pytest
 
 from factorasm.assembly import AssemblyState, Joint, load_model
 from factorasm.factors.image import ImageCamera, ImageGeometryError, brick_shapes, render
+from factorasm.factors.image.anchors import colour_patches
 from factorasm.factors.image.registration import (ResidualWeights, SearchSettings, base_pose, footprint,
                                                   footprint_cost, pose_params, register)
+from factorasm.factors.image.scenes import palette_of
 from factorasm.factors.image.skin import colour_hue
 from factorasm.factors.image.templates import component_template
 from factorasm.factors.image.views import colour_feature, prepare_view, static_mask, table_frame
@@ -67,10 +69,17 @@ def _frame(model, state: AssemblyState, T_world_base: np.ndarray, seed: int, han
 
 def _views(model, rgb, depth, settings=SearchSettings()):
     hues = [colour_hue(c) for c in model.part_colors.values()]
-    cameras = {s: ImageCamera(320, 240, K, DISTORTION, OVERHEAD, s) for s in (settings.grid_scale,
-                                                                            settings.refine_scale)}
-    return (prepare_view(cameras[settings.grid_scale], rgb, depth, hues),
-            prepare_view(cameras[settings.refine_scale], rgb, depth, hues))
+    cameras = {s: ImageCamera(320, 240, K, DISTORTION, OVERHEAD, s) for s in (settings.coarse_scale,
+                                                                            settings.fine_scale)}
+    return (prepare_view(cameras[settings.coarse_scale], rgb, depth, hues),
+            prepare_view(cameras[settings.fine_scale], rgb, depth, hues))
+
+
+def _register(model, coarse, fine, template, **options):
+    """:func:`register` from the coarse view's colour patches."""
+    palette, part_palette = palette_of(model)
+    colours = np.array([part_palette[p] for p in template.parts])
+    return register(coarse, fine, template, colours, colour_patches(coarse, palette), **options)
 
 
 TRUE_POSE = base_pose(np.array([0.04, -0.03, 0.0, np.radians(37.0), 0.0, 0.0]))
@@ -87,15 +96,15 @@ def test_registration_recovers_a_known_pose_from_a_rendered_frame(model) -> None
     grid, fine = _views(model, rgb, depth)
     scale = fine.camera.scale
     assert fine.foreground.sum() > 40 and not fine.valid[190 // scale, 250 // scale]  # the hand is masked out
-    found = register(grid, fine, template)
+    found = _register(model, grid, fine, template)
     T_world_table = OVERHEAD @ fine.T_camera_table
     millimetres, degrees = _errors(T_world_table @ found.T_table_base, TRUE_POSE)
-    assert millimetres < 1.5 and degrees < 1.5, (millimetres, degrees)
+    assert millimetres < 2.0 and degrees < 2.0, (millimetres, degrees)
     assert found.score > 0 and abs(found.params[2]) < 0.002  # on the table, explaining pixels
-    # the control: the grid alone (no refinement) is off the true pose by more than the tolerance
-    coarse = register(grid, fine, template, settings=SearchSettings(max_evaluations=1, held=False))
+    # the control: the best start alone (no refinement) is off the true pose by more than the tolerance
+    coarse = _register(model, grid, fine, template, refine=False)
     millimetres, degrees = _errors(T_world_table @ coarse.T_table_base, TRUE_POSE)
-    assert millimetres > 1.5 or degrees > 1.5
+    assert millimetres > 2.0 or degrees > 2.0, (millimetres, degrees)
 
 
 def test_a_hypothesis_one_stud_off_scores_worse_than_the_truth_on_a_clean_frame(model) -> None:
@@ -103,30 +112,42 @@ def test_a_hypothesis_one_stud_off_scores_worse_than_the_truth_on_a_clean_frame(
     grid, fine = _views(model, rgb, depth)
     off = component_template(_state(model, 1), ("red_2x4", "blue_2x2"), brick_shapes(model), _features(model))
     assert truth.key != off.key
-    true_score, off_score = register(grid, fine, truth).score, register(grid, fine, off).score
+    true_score, off_score = _register(model, grid, fine, truth).score, _register(model, grid, fine, off).score
     assert true_score > off_score + 100, (true_score, off_score)
     # the control: on a frame that shows the shifted build, the order turns round
     rgb, depth, _ = _frame(model, _state(model, 1), TRUE_POSE, seed=2, hand=False)
     grid, fine = _views(model, rgb, depth)
-    assert register(grid, fine, off).score > register(grid, fine, truth).score + 100
+    assert _register(model, grid, fine, off).score > _register(model, grid, fine, truth).score + 100
 
 
-def test_the_fast_footprint_renderer_matches_the_exact_renderer(model) -> None:
+def test_the_fast_splat_renderer_agrees_with_the_exact_ray_caster(model) -> None:
     rgb, depth, template = _frame(model, _state(model, 1), TRUE_POSE, seed=3)
     _, fine = _views(model, rgb, depth)
     T_table_base = np.linalg.inv(fine.T_camera_table) @ np.linalg.inv(OVERHEAD) @ TRUE_POSE
     tilted = T_table_base @ base_pose(np.array([0.0, 0.0, 0.03, 0.0, np.radians(20), np.radians(-10)]))
+
+    def agreement(pose, exact_pose):
+        fast = footprint(fine, template, pose, SearchSettings.spacing_m)
+        exact = render(fine.camera, template.placed(OVERHEAD @ fine.T_camera_table @ exact_pose))
+        covered = np.zeros(fine.camera.shape, dtype=bool)
+        covered[fast.rows, fast.columns] = True
+        both = covered & (exact.brick >= 0)
+        iou = both.sum() / (covered | (exact.brick >= 0)).sum()
+        common = both[fast.rows, fast.columns]
+        depth_error = np.abs(fast.depth[common] - exact.depth[fast.rows, fast.columns][common])
+        same_part = np.mean(fast.part[common] == exact.brick[fast.rows, fast.columns][common])
+        return iou, np.percentile(depth_error, [50, 90]), same_part, fast.outside
+
+    stud = template.shapes[0].stud_height
     for pose in (T_table_base, tilted):
-        fast = footprint(fine, template, pose)
-        exact = render(fine.camera, template.placed(OVERHEAD @ fine.T_camera_table @ pose))
-        assert fast.outside == 0 and len(fast.rows) == (exact.brick >= 0).sum() > 50
-        assert np.array_equal(fast.part, exact.brick[fast.rows, fast.columns])
-        assert np.abs(fast.depth - exact.depth[fast.rows, fast.columns]).max() < 1e-9
-    # the control: 1 mm apart, the two renderers disagree
-    moved = footprint(fine, template, base_pose(pose_params(T_table_base) + [0.001, 0, 0, 0, 0, 0]))
-    exact = render(fine.camera, template.placed(OVERHEAD @ fine.T_camera_table @ T_table_base))
-    assert not np.array_equal(moved.part, exact.brick[moved.rows, moved.columns]) or \
-        len(moved.rows) != (exact.brick >= 0).sum()
+        iou, (median, ninetieth), same_part, outside = agreement(pose, pose)
+        # studs alias: a pixel shows a ring top to one renderer and the floor beside it to the other
+        assert iou > 0.9 and median < 0.0005 and ninetieth < stud + 0.0002 and same_part > 0.97 and outside == 0, \
+            (iou, median, ninetieth, same_part)
+    # the control: 2 mm and 10 degrees apart, the two renderers disagree beyond those tolerances
+    moved = base_pose(pose_params(T_table_base) + [0.002, 0, 0, np.radians(10), 0, 0])
+    iou, (median, ninetieth), same_part, _ = agreement(moved, T_table_base)
+    assert iou < 0.9 or median > 0.0005 or ninetieth > stud + 0.0002 or same_part < 0.97
 
 
 def test_a_template_outside_the_image_costs_each_pixel_it_would_cover(model) -> None:
@@ -192,3 +213,24 @@ def test_the_table_frame_is_a_right_handed_frame_on_the_plane() -> None:
     rotation = frame[:3, :3]
     assert np.allclose(rotation.T @ rotation, np.eye(3)) and np.isclose(np.linalg.det(rotation), 1.0)
     assert np.isclose(normal @ frame[:3, 3], -0.6) and np.allclose(rotation[:, 2], normal)
+
+
+def test_the_template_registration_factor_reads_cached_scores_with_a_fitted_weight(model) -> None:
+    from factorasm.errors import FactorConfigError
+    from factorasm.factors import make_factor
+    from factorasm.factors.image.factor import ImageScoreObservations
+
+    states = [AssemblyState.empty(model), _state(model, 0), _state(model, 1)]
+    cached = ImageScoreObservations.create([str(s) for s in states], np.array([[0.0, 3000.0, 2000.0],
+                                                                               [0.0, -50.0, 400.0]]))
+    factor = make_factor("template_registration", {"weight": 0.002})
+    scores = factor.score(cached, [states[2], states[1]])
+    assert np.allclose(scores, [[4.0, 6.0], [0.8, -0.1]])
+    terms = factor.linear_terms(cached, states)
+    assert np.allclose(terms.terms["weight"][:, :, 0], cached.scores) and factor.linear == ("weight",)
+    with pytest.raises(FactorConfigError, match="hold no score of the state"):
+        factor.score(ImageScoreObservations.create([str(states[0])], np.zeros((2, 1))), states)
+    with pytest.raises(FactorConfigError, match="the score of state 1 at keyframe 0 is nan"):
+        ImageScoreObservations.create(["a", "b"], np.array([[0.0, np.nan]]))
+    with pytest.raises(FactorConfigError, match="weight"):
+        make_factor("template_registration", {"weight": -1.0})

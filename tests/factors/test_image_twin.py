@@ -10,16 +10,12 @@ import pytest
 
 from factorasm.data.format.dataset import load_dataset
 from factorasm.factors.image import ImageCamera, brick_shapes, render
+from tests.conftest import sparse_blocks_twin
 
 
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
-    from factorasm.experiments.simulate import simulate_twin
-
-    root = tmp_path_factory.mktemp("image") / "twin"
-    knobs = {"videos": "1", "keyframed_videos": "1", "stored_rate_hz": "0.05"}
-    simulate_twin("duplo-blocks", root, seed=11, knobs=knobs, small=True, workers=1, bar=False)
-    return root
+    return sparse_blocks_twin(tmp_path_factory.mktemp("image") / "twin", seed=11, videos=1)
 
 
 def test_the_ray_caster_reads_the_twins_brick_depths_at_the_true_poses(twin) -> None:

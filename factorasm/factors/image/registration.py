@@ -7,7 +7,7 @@ decomposes over the components of ``s`` (each placed independently, their overla
 each component contributes the change it makes to the sum over its own footprint ``F(x)``:
 
     cost(x) = sum_{p in F(x), seen} [e(I_p, T_p(x)) - e(I_p, B_p)] + kappa |{p in F(x) unseen}|
-    e(I, T) = min(((D_I - D_T) / sigma)^2, c) + w ||f_I - f_T||^2
+    e(I, T) = min(((D_I - D_T) / sigma)^2, c) + w |f_I| ||f_I / |f_I| - f_T / |f_T| ||^2
 
 with the rendered depth ``D_T`` and the brick's colour feature ``f_T`` (:mod:`.views`), the
 table's depth and feature ``B_p``, and "seen" the view's ``valid`` mask (depth read, no skin,
@@ -18,16 +18,25 @@ stands in front is an outlier, not a huge error), and footprint pixels that are 
 ``kappa`` each, since free ones would let a component the frame does not show hide under a hand
 or outside the image at no cost and tie the true state.
 
-``X`` is searched coarse to fine (:func:`register`):
+``X`` is searched coarse to fine (:func:`register`), on the fast renderer (:mod:`.splats`):
 
-1. **Grid**, at ``grid_scale``: the template's top-surface samples (:mod:`.templates`) on the
-   table at every lattice point within ``radius`` of the frame's foreground and every yaw step,
-   each sample scored at the pixel it projects to (a sparse stand-in for the footprint).
-2. **Refinement** of the ``candidates`` best grid poses (suppressing neighbours), of
-   ``warm`` poses (the previous keyframe's), at ``refine_scale`` with the rendered footprint
-   (:func:`footprint`): compass search (Kolda, Lewis and Torczon, SIAM Review 2003) on
-   (x, y, yaw) on the table, then on all six degrees of freedom for a component held above it
-   (height, roll and pitch added), steps halved until below ``tolerance``.
+1. **Starts** from the frame: the poses that put a visible brick of the template on a colour
+   patch of its colour (:mod:`.anchors`), and ``warm`` poses (the previous keyframe's); each is
+   scored at ``coarse_scale`` and the ``candidates`` best (apart by half the template's radius
+   or 30 degrees) go on.
+2. **Refinement** (when asked: the scoring of many components refines only the most promising,
+   :mod:`.scenes`): compass search (Kolda, Lewis and Torczon, SIAM Review 2003) on (x, y, yaw)
+   on the table at ``coarse_scale``, then at ``fine_scale``, then on all six degrees of freedom
+   for a component held above the table (height, roll and pitch added); the steps halve
+   together until the linear one is below ``tolerance``.
+3. **What X holds.** A component rests on the table (base height up to ``rest_m``) or is held:
+   higher than that, its footprint must touch a hand (``hand_contact`` pixels next to skin),
+   since nothing else holds it up. Without this, any component could float at the height of
+   what the frame shows and leave out the bricks under it, which the top view barely sees.
+4. **The floor.** Out of view is a pose too: every pixel unseen, ``cost = kappa A`` for the
+   template's area ``A``. A component whose every start costs more (it fits nowhere) scores that.
+
+The score reported is always the cost of one pose at ``fine_scale``.
 """
 
 from __future__ import annotations
@@ -37,11 +46,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
-
+from factorasm.factors.image.anchors import Patch, suggested_poses
 from factorasm.factors.image.bricks import ImageGeometryError
-from factorasm.factors.image.raycast import cast_rays
-from factorasm.factors.image.table import back_project
+from factorasm.factors.image.splats import Splatted, splat
 from factorasm.factors.image.templates import ComponentTemplate
 from factorasm.factors.image.views import FrameView
 
@@ -68,34 +75,56 @@ class ResidualWeights:
 
 @dataclass(frozen=True)
 class SearchSettings:
-    """The search of the module docstring: scales, the grid's ``grid_step_m`` and
-    ``grid_yaw_deg``, ``candidates`` refined, the first refinement steps (metres, degrees) and
-    the linear step's ``tolerance`` (metres) that ends it, ``max_evaluations`` per
-    refinement, and ``held`` (whether the 6-DoF refinement runs)."""
+    """The search of the module docstring: the two scales, the surface ``spacing_m`` at scale 1
+    (``s`` times it at scale ``s``), ``candidates`` refined, the first steps (metres, degrees),
+    the linear step's ``tolerance`` (metres) that ends a refinement, the evaluation budget of
+    each stage, ``held`` (whether the 6-DoF stage runs), and what a held pose needs: a base
+    more than ``rest_m`` above the table must have ``hand_contact`` footprint pixels near a
+    hand (:class:`~.views.FrameView`'s ``near_hand``)."""
 
-    grid_scale: int = 4
-    refine_scale: int = 1
-    grid_step_m: float = 0.006
-    grid_yaw_deg: float = 15.0
-    candidates: int = 3
+    coarse_scale: int = 2
+    fine_scale: int = 1
+    spacing_m: float = 0.0015
+    candidates: int = 2
     step_m: float = 0.004
     step_deg: float = 8.0
     tolerance: float = 0.0005
-    max_evaluations: int = 150
+    coarse_evaluations: int = 80
+    fine_evaluations: int = 60
+    held_evaluations: int = 40
     held: bool = True
+    rest_m: float = 0.008
+    hand_contact: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("coarse_scale", "fine_scale", "candidates", "coarse_evaluations", "fine_evaluations",
+                     "held_evaluations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if "evaluations" in name else 1):
+                raise ImageGeometryError(f"search setting {name} must be a whole number >= "
+                                         f"{0 if 'evaluations' in name else 1}, got {value!r}")
+        if self.coarse_scale % self.fine_scale:
+            raise ImageGeometryError(f"the fine scale {self.fine_scale} must divide the coarse scale {self.coarse_scale}")
+        for name in ("spacing_m", "step_m", "step_deg", "tolerance", "rest_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ImageGeometryError(f"search setting {name} must be finite and > 0, got {value!r}")
 
 
 @dataclass(frozen=True)
 class Registration:
     """The best pose found: ``T_table_base`` (4, 4), ``params`` (6,) = (x, y, z, yaw, roll,
-    pitch) in metres and radians, ``score`` (= -cost, full-resolution pixels), ``evaluations``
-    (footprint renderings), and ``footprint`` its pixel count at the refinement scale."""
+    pitch) in metres and radians, ``score`` (= -cost at the fine scale, full-resolution
+    pixels), ``evaluations`` (renderings), ``footprint`` (its pixel count at the fine scale),
+    ``refined`` (whether step 2 ran) and ``floor`` (whether the out-of-view pose won)."""
 
     T_table_base: Array
     params: Array
     score: float
     evaluations: int
     footprint: int
+    refined: bool
+    floor: bool
 
 
 def base_pose(params: Array) -> Array:
@@ -118,109 +147,88 @@ def pose_params(T_table_base: Array) -> Array:
     return np.array([*T_table_base[:3, 3], yaw, roll, pitch])
 
 
+def _unit(features: Array) -> Array:
+    """Features scaled to unit length (zero stays zero)."""
+    length = np.linalg.norm(features, axis=-1, keepdims=True)
+    return np.where(length > 1e-12, features / np.maximum(length, 1e-12), 0.0)
+
+
 def pixel_errors(view: FrameView, rows: NDArray[np.intp], columns: NDArray[np.intp], depth: Array, feature: Array,
                  weights: ResidualWeights) -> Array:
     """(N,) ``e(I_p, T_p) - e(I_p, B_p)`` at seen pixels, ``kappa`` at unseen ones, for template
-    ``depth`` (N,) and ``feature`` (N, 2) at pixels (``rows``, ``columns``) of the view."""
+    ``depth`` (N,) and ``feature`` (N, 2) at pixels (``rows``, ``columns``) of the view. The
+    colour term compares hue directions, weighted by how saturated the pixel is:
+    ``|f_I| ||f_I / |f_I| - f_T / |f_T| ||^2``, so a brick in shade or in a highlight (less
+    saturated, same hue) matches its colour, and a grey pixel says little either way."""
     observed = view.depth[rows, columns]
     colour = view.feature[rows, columns]
+    strength = np.linalg.norm(colour, axis=-1)
+    hue = _unit(colour)
     scale = weights.depth_scale_m
     template = np.minimum(((observed - depth) / scale) ** 2, weights.depth_clip) + \
-        weights.colour_weight * ((colour - feature) ** 2).sum(axis=-1)
+        weights.colour_weight * strength * ((hue - _unit(feature)) ** 2).sum(axis=-1)
     table = np.minimum(((observed - view.table_depth[rows, columns]) / scale) ** 2, weights.depth_clip) + \
-        weights.colour_weight * ((colour - view.table_feature) ** 2).sum(axis=-1)
+        weights.colour_weight * strength * ((hue - _unit(view.table_feature)) ** 2).sum(axis=-1)
     return np.where(view.valid[rows, columns], template - table, weights.unseen_cost)
 
 
-@dataclass(frozen=True)
-class Footprint:
-    """A rendered template's pixels at a view's scale: ``rows``, ``columns`` (N,), ``depth``
-    (N,) camera z, ``part`` (N,) index into the template's parts, and ``outside`` the count of
-    its pixels beyond the image (estimated from its projected box)."""
-
-    rows: NDArray[np.intp]
-    columns: NDArray[np.intp]
-    depth: Array
-    part: NDArray[np.intp]
-    outside: int
+def footprint(view: FrameView, template: ComponentTemplate, T_table_base: Array, spacing_m: float) -> Splatted:
+    """The template rendered at ``T_table_base`` by the fast renderer (:func:`~.splats.splat`),
+    its surface sampled at ``spacing_m`` times the view's scale."""
+    return splat(view.camera, template.surface(spacing_m * view.camera.scale), view.T_camera_table @ T_table_base)
 
 
-def footprint(view: FrameView, template: ComponentTemplate, T_table_base: Array) -> Footprint:
-    """The template rendered at ``T_table_base`` (the fast registration renderer): the exact ray
-    caster (:mod:`.raycast`), each brick cast only on the pixels inside the box its own corners
-    project to, the nearest hit kept per pixel."""
-    bricks = template.placed(view.T_camera_table @ T_table_base)
-    rows_n, columns_n = view.camera.shape
-    boxes = []
-    for shape, pose in bricks:
-        corners = (pose[:3, :3] @ shape.corners().T).T + pose[:3, 3]
-        if (corners[:, 2] <= 1e-3).any():
-            raise ImageGeometryError("a template pose puts a brick behind the camera")
-        pixels = view.camera.pixels(corners)
-        boxes.append((np.floor(pixels.min(axis=0)).astype(int) - 1, np.ceil(pixels.max(axis=0)).astype(int) + 2))
-    low, high = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
-    c0, r0 = np.maximum(low, 0)
-    c1, r1 = min(high[0], columns_n), min(high[1], rows_n)
-    box_area = int(np.prod(high - low))
-    if c0 >= c1 or r0 >= r1:
-        return Footprint(np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0), np.zeros(0, np.intp), box_area)
-    distance = np.full((r1 - r0, c1 - c0), np.inf)
-    part = np.full((r1 - r0, c1 - c0), -1, dtype=np.intp)
-    rays = view.camera.rays()
-    for index, (brick, (lo, hi)) in enumerate(zip(bricks, boxes)):
-        bc0, br0 = np.maximum(lo, (c0, r0))
-        bc1, br1 = np.minimum(hi, (c1, r1))
-        if bc0 >= bc1 or br0 >= br1:
-            continue
-        hits = cast_rays(np.zeros(3), rays[br0:br1, bc0:bc1].reshape(-1, 3), [brick])
-        window = (slice(br0 - r0, br1 - r0), slice(bc0 - c0, bc1 - c0))
-        nearer = hits.distance.reshape(br1 - br0, bc1 - bc0) < distance[window]
-        distance[window] = np.where(nearer, hits.distance.reshape(nearer.shape), distance[window])
-        part[window] = np.where(nearer, index, part[window])
-    rows, columns = np.nonzero(part >= 0)
-    inside_area = (r1 - r0) * (c1 - c0)
-    outside = int(round(len(rows) * (box_area - inside_area) / inside_area)) if box_area > inside_area else 0
-    rows, columns = rows + r0, columns + c0
-    return Footprint(rows.astype(np.intp), columns.astype(np.intp),
-                     distance[rows - r0, columns - c0] * rays[rows, columns, 2], part[rows - r0, columns - c0], outside)
-
-
-def footprint_cost(view: FrameView, template: ComponentTemplate, T_table_base: Array,
-                   weights: ResidualWeights) -> tuple[float, int]:
-    """``cost(x)`` of the module docstring in full-resolution pixels, and the footprint's size."""
-    shape = footprint(view, template, T_table_base)
+def footprint_cost(view: FrameView, template: ComponentTemplate, T_table_base: Array, weights: ResidualWeights,
+                   spacing_m: float = SearchSettings.spacing_m, held_contact: int | None = None) -> tuple[float, int]:
+    """``cost(x)`` of the module docstring in full-resolution pixels, and the footprint's size;
+    with ``held_contact``, a pose whose footprint has fewer pixels near a hand is not in ``X``
+    (cost ``inf``)."""
+    shape = footprint(view, template, T_table_base, spacing_m)
+    if held_contact is not None and view.near_hand[shape.rows, shape.columns].sum() < held_contact:
+        return np.inf, len(shape.rows)
     errors = pixel_errors(view, shape.rows, shape.columns, shape.depth, template.features[shape.part], weights)
-    area = view.camera.scale ** 2
-    return float(area * (errors.sum() + weights.unseen_cost * shape.outside)), len(shape.rows)
+    return float(view.camera.scale ** 2 * (errors.sum() + weights.unseen_cost * shape.outside)), len(shape.rows)
+
+
+def floor_cost(view: FrameView, template: ComponentTemplate, weights: ResidualWeights,
+               spacing_m: float = SearchSettings.spacing_m) -> float:
+    """``kappa A``: the cost of the out-of-view pose, ``A`` the template's pixel area resting on
+    the table under the camera (full-resolution pixels)."""
+    shape = footprint(view, template, np.eye(4), spacing_m)
+    return float(weights.unseen_cost * view.camera.scale ** 2 * (len(shape.rows) + shape.outside))
 
 
 @dataclass
 class _Search:
-    """One refinement's bookkeeping: the best parameters, cost and evaluation count."""
+    """One view's evaluations of one template: a cache of costs by parameters, and the count."""
 
     view: FrameView
     template: ComponentTemplate
     weights: ResidualWeights
+    settings: SearchSettings
     evaluations: int = 0
     seen: dict[tuple[float, ...], tuple[float, int]] = field(default_factory=dict)
 
     def cost(self, params: Array) -> tuple[float, int]:
+        """The cost of a pose: held ones (above ``rest_m``) must touch a hand."""
         key = tuple(np.round(params, 7))
         if key not in self.seen:
             self.evaluations += 1
-            self.seen[key] = footprint_cost(self.view, self.template, base_pose(params), self.weights)
+            contact = self.settings.hand_contact if params[2] > self.settings.rest_m else None
+            self.seen[key] = footprint_cost(self.view, self.template, base_pose(params), self.weights,
+                                            self.settings.spacing_m, contact)
         return self.seen[key]
 
 
-def _compass(search: _Search, start: Array, free: Sequence[int], steps: Array, settings: SearchSettings,
+def _compass(search: _Search, start: Array, free: Sequence[int], steps: Array, tolerance: float,
              budget: int) -> tuple[Array, float]:
     """Compass search over the ``free`` parameters from ``start``: try +-step on each, move to the
-    first improvement, halve every step when none improves, stop below the tolerance or at
-    ``budget`` evaluations. Height stays >= 0 (nothing sinks into the table)."""
+    first improvement, halve every step when none improves, stop when the linear step is below
+    ``tolerance`` or after ``budget`` evaluations. Height stays >= 0 (nothing sinks into the table)."""
     best, (cost, _) = np.array(start, dtype=np.float64), search.cost(start)
     steps = np.array(steps, dtype=np.float64)
     limit = search.evaluations + budget
-    while steps[0] >= settings.tolerance and search.evaluations < limit:
+    while steps[0] >= tolerance and search.evaluations < limit:
         improved = False
         for axis in free:
             for sign in (1.0, -1.0):
@@ -238,71 +246,50 @@ def _compass(search: _Search, start: Array, free: Sequence[int], steps: Array, s
     return best, cost
 
 
-def grid_candidates(view: FrameView, template: ComponentTemplate, weights: ResidualWeights,
-                    settings: SearchSettings) -> Array:
-    """(C, 6) the best grid poses on the table (module docstring, step 1), best first, at most
-    ``settings.candidates``, none within half the template's radius and 30 degrees of a better
-    one; (0, 6) where the view has no foreground."""
-    points = back_project(view.camera, view.depth)[view.foreground]
-    if len(points) == 0:
-        return np.zeros((0, 6))
-    table_points = (points - view.T_camera_table[:3, 3]) @ view.T_camera_table[:3, :3]
-    low, high = table_points[:, :2].min(axis=0), table_points[:, :2].max(axis=0)
-    xs = np.arange(low[0], high[0] + settings.grid_step_m, settings.grid_step_m)
-    ys = np.arange(low[1], high[1] + settings.grid_step_m, settings.grid_step_m)
-    lattice = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
-    near = cKDTree(table_points[:, :2]).query(lattice, distance_upper_bound=template.radius / 2)[0]
-    lattice = lattice[np.isfinite(near)]
-    if len(lattice) == 0:
-        return np.zeros((0, 6))
-    yaws = np.radians(np.arange(0.0, 360.0, settings.grid_yaw_deg))
-    c, s = np.cos(yaws), np.sin(yaws)
-    samples = template.samples
-    rotated = np.stack([c[:, None] * samples[:, 0] - s[:, None] * samples[:, 1],
-                        s[:, None] * samples[:, 0] + c[:, None] * samples[:, 1]], axis=-1)  # (Y, M, 2)
-    table_xy = lattice[:, None, None, :] + rotated[None]  # (P, Y, M, 2)
-    heights = np.broadcast_to(samples[:, 2], table_xy.shape[:-1])
-    table_xyz = np.concatenate([table_xy, heights[..., None]], axis=-1)
-    camera_xyz = table_xyz @ view.T_camera_table[:3, :3].T + view.T_camera_table[:3, 3]
-    pixels = np.round(view.camera.pixels(camera_xyz)).astype(np.intp)
-    rows_n, columns_n = view.camera.shape
-    inside = (pixels[..., 0] >= 0) & (pixels[..., 0] < columns_n) & (pixels[..., 1] >= 0) & (pixels[..., 1] < rows_n)
-    rows, columns = np.clip(pixels[..., 1], 0, rows_n - 1), np.clip(pixels[..., 0], 0, columns_n - 1)
-    features = template.features[template.sample_part]
-    errors = pixel_errors(view, rows.ravel(), columns.ravel(), camera_xyz[..., 2].ravel(),
-                          np.broadcast_to(features, (*rows.shape, 2)).reshape(-1, 2), weights).reshape(rows.shape)
-    costs = np.where(inside, errors, weights.unseen_cost).sum(axis=-1)  # (P, Y)
-    order = np.argsort(costs, axis=None)
-    chosen: list[tuple[int, int]] = []
-    for flat in order:
-        p, y = divmod(int(flat), len(yaws))
-        apart = all(np.linalg.norm(lattice[p] - lattice[q]) > template.radius / 2 or
-                    abs((yaws[y] - yaws[z] + np.pi) % (2 * np.pi) - np.pi) > np.radians(30) for q, z in chosen)
-        if apart:
-            chosen.append((p, y))
-        if len(chosen) == settings.candidates:
+def _distinct(starts: Array, costs: Array, radius: float, count: int) -> list[Array]:
+    """The ``count`` cheapest ``starts``, none within ``radius / 2`` and 30 degrees of a cheaper one."""
+    chosen: list[Array] = []
+    for index in np.argsort(costs, kind="stable"):
+        start = starts[index]
+        if all(np.linalg.norm(start[:2] - other[:2]) > radius / 2 or
+               abs((start[3] - other[3] + np.pi) % (2 * np.pi) - np.pi) > np.radians(30) for other in chosen):
+            chosen.append(start)
+        if len(chosen) == count:
             break
-    return np.array([[*lattice[p], 0.0, yaws[y], 0.0, 0.0] for p, y in chosen])
+    return chosen
 
 
-def register(grid_view: FrameView, refine_view: FrameView, template: ComponentTemplate,
-             weights: ResidualWeights = ResidualWeights(), settings: SearchSettings = SearchSettings(),
-             warm: Sequence[Array] = ()) -> Registration | None:
-    """The best registration of ``template`` (module docstring): grid on ``grid_view``,
-    refinement on ``refine_view`` (the same frame at two scales), from the grid's candidates and
-    the ``warm`` (6,) parameter vectors. None where there is nothing to start from (no foreground
-    and no warm start)."""
-    starts = [*grid_candidates(grid_view, template, weights, settings), *map(np.asarray, warm)]
-    if not starts:
-        return None
-    search = _Search(refine_view, template, weights)
-    steps = np.array([settings.step_m, settings.step_m, settings.step_m, *np.radians([settings.step_deg] * 3)])
+def register(coarse_view: FrameView, fine_view: FrameView, template: ComponentTemplate,
+             part_colours: NDArray[np.intp], patches: Sequence[Patch], weights: ResidualWeights = ResidualWeights(),
+             settings: SearchSettings = SearchSettings(), warm: Sequence[Array] = (),
+             refine: bool = True, floor: float | None = None) -> Registration:
+    """The best registration of ``template`` (module docstring) in one frame seen at two scales,
+    from the poses the ``patches`` suggest (``part_colours`` (K,) each part's palette index) and
+    the ``warm`` (6,) parameter vectors; ``refine`` runs step 2; ``floor`` is :func:`floor_cost`
+    where the caller has it."""
+    starts = np.concatenate([suggested_poses(template, part_colours, list(patches), settings.rest_m),
+                             np.asarray(warm, dtype=np.float64).reshape(-1, 6)])
+    floor = floor_cost(fine_view, template, weights, settings.spacing_m) if floor is None else floor
+    coarse = _Search(coarse_view, template, weights, settings)
+    fine = _Search(fine_view, template, weights, settings)
     best, best_cost = np.zeros(6), np.inf
-    for start in starts:
-        params, cost = _compass(search, start, (0, 1, 3), steps, settings, settings.max_evaluations)
-        if cost < best_cost:
-            best, best_cost = params, cost
-    if settings.held:
-        best, best_cost = _compass(search, best, (0, 1, 2, 3, 4, 5), steps / 2, settings, settings.max_evaluations)
-    _, size = search.cost(best)
-    return Registration(base_pose(best), best, -best_cost, search.evaluations, size)
+    if len(starts):
+        costs = np.array([coarse.cost(start)[0] for start in starts])
+        chosen = _distinct(starts, costs, template.radius, settings.candidates if refine else 1)
+        steps = np.array([settings.step_m] * 3 + [np.radians(settings.step_deg)] * 3)
+        for start in chosen:
+            params = start
+            if refine:
+                params, _ = _compass(coarse, start, (0, 1, 3), steps, settings.tolerance * coarse_view.camera.scale,
+                                     settings.coarse_evaluations)
+                params, _ = _compass(fine, params, (0, 1, 3), steps / 2, settings.tolerance, settings.fine_evaluations)
+            cost, _ = fine.cost(params)
+            if cost < best_cost:
+                best, best_cost = params, cost
+        if refine and settings.held:
+            best, best_cost = _compass(fine, best, (0, 1, 2, 3, 4, 5), steps / 4, settings.tolerance,
+                                       settings.held_evaluations)
+    evaluations = coarse.evaluations + fine.evaluations
+    if best_cost >= floor:
+        return Registration(base_pose(best), best, -floor, evaluations, 0, refine, True)
+    return Registration(base_pose(best), best, -best_cost, evaluations, fine.cost(best)[1], refine, False)

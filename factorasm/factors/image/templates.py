@@ -11,14 +11,15 @@ every state that holds them): :attr:`ComponentTemplate.key` names a component by
 joints, and equal keys are registered once per frame.
 
 ``samples`` are points on the component's top surface, seen straight down on a square lattice of
-``spacing`` (the exact ray caster, once per template): the sparse template the coarse grid search
-projects (:mod:`.registration`).
+``spacing`` (the exact ray caster, once per template): where each brick shows from above, which
+the search matches to the colour patches of a frame (:mod:`.anchors`). :meth:`ComponentTemplate.surface`
+is the whole surface sampled for the fast renderer (:mod:`.splats`), once per scale.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +27,7 @@ from numpy.typing import NDArray
 from factorasm.assembly import AssemblyState, Joint
 from factorasm.factors.image.bricks import BrickShape, ImageGeometryError
 from factorasm.factors.image.raycast import cast_rays
+from factorasm.factors.image.splats import SurfaceSamples, surface_samples
 
 Array = NDArray[np.float64]
 ComponentKey = tuple[tuple[str, ...], frozenset[Joint]]
@@ -46,6 +48,18 @@ class ComponentTemplate:
     radius: float
     samples: Array
     sample_part: NDArray[np.intp]
+    _surfaces: dict[float, SurfaceSamples] = field(default_factory=dict, compare=False, repr=False)
+
+    def surface(self, spacing: float) -> SurfaceSamples:
+        """The surface samples at ``spacing`` metres (:func:`~.splats.surface_samples`, cached)."""
+        if spacing not in self._surfaces:
+            self._surfaces[spacing] = surface_samples(self.shapes, self.T_base_part, spacing)
+        return self._surfaces[spacing]
+
+    @property
+    def visible_parts(self) -> NDArray[np.intp]:
+        """Indices of the parts that show from straight above."""
+        return np.unique(self.sample_part)
 
     def placed(self, T_camera_base: Array) -> list[tuple[BrickShape, Array]]:
         """The bricks at ``T_camera_base`` (4, 4), as :func:`~.raycast.cast_rays` takes them."""

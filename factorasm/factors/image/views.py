@@ -93,16 +93,21 @@ def check_frame(camera: ImageCamera, rgb: NDArray[np.uint8], depth: Array, where
 def static_mask(camera: ImageCamera, depths: Iterable[Array], share: float = 0.9, grow: int = 2,
                 seed: int = 0) -> Mask:
     """(rows, columns) pixels at ``camera``'s scale that are above the table in at least
-    ``share`` of the (full-resolution) ``depths`` of one video: the basket and whatever else stays
+    ``share`` of the (full-resolution) ``depths`` of one video (frames where no table is found
+    are left out): the basket and whatever else stays
     put all along (a model to copy, a box). Each such region's holes are filled (the basket's
     inside, emptied as the bricks leave it) and it is grown by ``grow`` pixels."""
     counts, frames = np.zeros(camera.shape), 0
     for frame, depth in enumerate(depths):
         reduced = reduce_depth(np.asarray(depth, dtype=np.float64), camera.scale)
-        counts += above_table(camera, reduced, fit_table(camera, reduced, seed=seed + frame, trials=60))
+        try:
+            table = fit_table(camera, reduced, seed=seed + frame, trials=60)
+        except ImageGeometryError:
+            continue  # a frame without a table in view says nothing of what stays put
+        counts += above_table(camera, reduced, table)
         frames += 1
     if frames == 0:
-        raise ImageGeometryError("the static mask needs at least one depth frame")
+        raise ImageGeometryError("the static mask needs at least one depth frame with the table in view; none has")
     mask = (counts >= share * frames).astype(np.uint8)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     filled = cv2.drawContours(np.zeros_like(mask), contours, -1, 1, thickness=cv2.FILLED)
@@ -130,14 +135,17 @@ def table_frame(table: TablePlane) -> Array:
 @dataclass(frozen=True)
 class FrameView:
     """One frame at ``camera``'s scale (module docstring): ``depth`` (rows, columns) metres,
-    ``feature`` (rows, columns, 2), ``valid`` and ``foreground`` masks, the ``table`` plane,
-    ``table_depth`` (rows, columns), ``table_feature`` (2,) and ``T_camera_table`` (4, 4)."""
+    ``feature`` (rows, columns, 2), ``valid`` and ``foreground`` masks, ``near_hand`` (skin
+    above the table grown by ``hand_reach`` full-resolution pixels: where a held component can
+    be), the ``table`` plane, ``table_depth`` (rows, columns), ``table_feature`` (2,) and
+    ``T_camera_table`` (4, 4)."""
 
     camera: ImageCamera
     depth: Array
     feature: Array
     valid: Mask
     foreground: Mask
+    near_hand: Mask
     table: TablePlane
     table_depth: Array
     table_feature: Array
@@ -145,7 +153,7 @@ class FrameView:
 
 
 def prepare_view(camera: ImageCamera, rgb: NDArray[np.uint8], depth: Array, brick_hues: Sequence[float],
-                 static: Mask | None = None, where: str = "frame", seed: int = 0) -> FrameView:
+                 static: Mask | None = None, where: str = "frame", seed: int = 0, hand_reach: int = 4) -> FrameView:
     """The :class:`FrameView` of a full-resolution frame at ``camera``'s scale; ``static`` (at
     that scale) is left out of ``valid``; errors name ``where``."""
     depth = reduce_depth(check_frame(camera, rgb, depth, where), camera.scale)
@@ -158,7 +166,8 @@ def prepare_view(camera: ImageCamera, rgb: NDArray[np.uint8], depth: Array, bric
     except ImageGeometryError as error:
         raise ImageGeometryError(f"{where}: {error}") from None
     above = above_table(camera, depth, table)
-    valid = (depth > 0) & ~(skin_mask(rgb, grow=1, brick_hues=brick_hues) & _grown(above, 1))
+    hand = skin_mask(rgb, grow=1, brick_hues=brick_hues) & _grown(above, 1)
+    valid = (depth > 0) & ~hand
     if static is not None:
         valid &= ~static
     feature = colour_feature(rgb)
@@ -169,4 +178,6 @@ def prepare_view(camera: ImageCamera, rgb: NDArray[np.uint8], depth: Array, bric
     on_table = valid & (np.abs(depth - table_depth) < 0.003)
     table_feature = np.median(feature[on_table], axis=0) if on_table.any() else np.zeros(2)
     foreground = valid & above
-    return FrameView(camera, depth, feature, valid, foreground, table, table_depth, table_feature, table_frame(table))
+    near_hand = _grown(hand, max(1, hand_reach // camera.scale))
+    return FrameView(camera, depth, feature, valid, foreground, near_hand, table, table_depth, table_feature,
+                     table_frame(table))

@@ -1,0 +1,257 @@
+"""The image factor on a blocks dataset: every keyframe scored for every candidate state, and
+the VIDEO-only row of the paper's blocks ablation from those scores.
+
+**Scoring** (:func:`score_images`): the candidate states are every state the labels of the
+keyframed videos pass through (:func:`keyframed_vocabulary`; scores do not depend on training, so
+one pass serves every fold, each fold then reading its own vocabulary's columns). Each video is
+one task on an executor (this process, local processes, Dask): :class:`~factorasm.factors.image.scenes.ImageScorer`
+scores its keyframes and the parent writes ``image_scores/VIDEO.npz`` as each finishes; a failed
+video is reported after the others, and ``resume`` keeps what is written.
+
+**Rows** (:func:`image_rows`), the paper's protocol (Sec. V-B, "Experimental Setup"): leave one
+video out, ground-truth segments and keyframes, no sequence model. A test video's vocabulary is
+every state the *other* keyframed videos pass through; each segment's keyframe predicts the
+vocabulary state of highest image score, and the edit score compares the predicted and true
+state sequences. States the image cannot tell apart are those equal up to the model's
+symmetries (:meth:`AssemblyState.equivalent`): they render alike, so a prediction equivalent to
+the truth counts as the truth (the same for the IMU-only row's partition ties would be unfair:
+those states differ in the world). Beside the edit score the rows give how often the true state
+scores best (keyframes whose true state is in the vocabulary) and, from the simulation's truth
+(``DATA/truth/VIDEO.npz``, read only here), each true component's registration error: for every
+part that shows (at least ``min_visible`` pixels at half resolution when the true poses are
+rendered), the distance between its body centres (millimetres) and the angle between its
+rotations modulo its own symmetry (degrees). Parts hidden under others are left out, since
+nothing in the frame places them (a 2x2 under a 2x4 can sit at either end).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from factorasm.assembly import AssemblyState
+from factorasm.data.format.dataset import Dataset, load_dataset
+from factorasm.errors import FactorasmError
+from factorasm.evaluation.scores import edit_score
+from factorasm.evaluation.summaries import format_mean_std
+from factorasm.executors import Executor
+from factorasm.experiments.run_folders import record_run_config
+from factorasm.factors.image import ImageCamera, render
+from factorasm.factors.image.registration import ResidualWeights, SearchSettings, base_pose
+from factorasm.factors.image.scenes import ImageScorer, ImageScoreSettings, VideoImageScores
+from factorasm.factors.imu.connections import labelled_intervals
+from factorasm.files import atomic_write, csv_text
+
+PAPER_VIDEO_ONLY_EDIT = "43.5+/-23.0"
+
+
+class ImageRunError(FactorasmError):
+    """An image scoring run that cannot go on, or one whose videos failed; the message says which."""
+
+
+@dataclass(frozen=True)
+class ImagePlan:
+    """An image scoring run: the dataset folder and the scorer's settings."""
+
+    data: str
+    settings: ImageScoreSettings = field(default_factory=ImageScoreSettings)
+
+    def config(self) -> dict[str, object]:
+        return {"data": str(Path(self.data).resolve()), "settings": asdict(self.settings)}
+
+
+def settings_from_config(recorded: dict) -> ImageScoreSettings:
+    """The :class:`ImageScoreSettings` a run's ``config.json`` recorded."""
+    rest = {k: v for k, v in recorded.items() if k not in ("weights", "search")}
+    return ImageScoreSettings(ResidualWeights(**recorded["weights"]), SearchSettings(**recorded["search"]), **rest)
+
+
+def keyframed_vocabulary(dataset: Dataset) -> tuple[list, dict[str, list[AssemblyState]], list[AssemblyState]]:
+    """The keyframed videos, each one's per-segment true states, and every state among them in
+    the order first seen. A dataset without keyframed videos is an :class:`ImageRunError`."""
+    videos = [v for v in dataset.videos if v.keyframes]
+    if not videos:
+        raise ImageRunError(f"{dataset.root}: no video has keyframes; the image factor scores keyframes")
+    sequences = {v.name: labelled_intervals(v.labels, dataset.model, str(v.folder / "labels.csv"))[0] for v in videos}
+    for video in videos:
+        if len(video.keyframes) != len(sequences[video.name]):
+            raise ImageRunError(f"{video.folder / 'keyframes.csv'}: {len(video.keyframes)} keyframes for "
+                                f"{len(sequences[video.name])} segments of the labels; one keyframe per segment")
+    states = list(dict.fromkeys(s for v in videos for s in sequences[v.name]))
+    return videos, sequences, states
+
+
+@lru_cache(maxsize=2)
+def _prepared(data: str, settings: ImageScoreSettings) -> tuple[dict[str, object], ImageScorer]:
+    """The keyframed videos by name and the scorer, once per process (loading a dataset checks
+    every file of it, which takes longer than scoring a short video)."""
+    dataset = load_dataset(data)
+    videos, _, states = keyframed_vocabulary(dataset)
+    return {v.name: v for v in videos}, ImageScorer(dataset.model, dataset.rgbd, states, settings)
+
+
+def score_video_task(data: str, name: str, settings: ImageScoreSettings) -> VideoImageScores:
+    """One video's scores (a task: the dataset and the scorer are built once per worker process)."""
+    videos, scorer = _prepared(data, settings)
+    return scorer.score_video(videos[name])
+
+
+def _write_scores(path: Path, scores: VideoImageScores) -> None:
+    """``scores`` as an npz beside ``path`` renamed into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    os.close(handle)
+    try:
+        np.savez(temporary, **asdict(scores))
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def score_images(plan: ImagePlan, out: str | Path, executor: Executor | None = None, resume: bool = False,
+                 progress=lambda message: None) -> Path:  # noqa: ANN001 - a message callback
+    """Score every keyframed video of ``plan.data`` into ``out/image_scores/`` (module docstring);
+    returns that folder."""
+    out = Path(out)
+    dataset = load_dataset(plan.data)
+    if dataset.rgbd is None:
+        raise ImageRunError(f"{plan.data}: the manifest declares no RGB-D camera; the image factor needs frames")
+    videos, _, states = keyframed_vocabulary(dataset)
+    config = plan.config()
+    config["states"] = [str(s) for s in states]
+    record_run_config(out, config, resume, ImageRunError, "an image scoring run")
+    folder = out / "image_scores"
+    pending = [v.name for v in videos if not (folder / f"{v.name}.npz").is_file()]
+    if len(pending) < len(videos):
+        progress(f"{len(videos) - len(pending)} of {len(videos)} videos kept from the earlier run")
+    executor = executor or Executor()
+    tasks = [(str(plan.data), name, plan.settings) for name in pending]
+    failures = []
+    for index, result in tqdm(executor.run(score_video_task, tasks), total=len(tasks), desc="scoring videos",
+                              unit="video"):
+        if isinstance(result, BaseException):
+            failures.append((pending[index], result))
+            progress(f"video {pending[index]} FAILED: {result!r}")
+            continue
+        _write_scores(folder / f"{pending[index]}.npz", result)
+    if failures:
+        name, error = failures[0]
+        raise ImageRunError(f"{out}: {len(failures)} video(s) failed, first {name}: {error!r}; the finished videos "
+                            f"are kept (--resume scores the rest)") from error
+    return folder
+
+
+def _canonical_indices(states: Sequence[AssemblyState]) -> NDArray[np.int64]:
+    """(S,) for each state the index of the first state equivalent to it."""
+    first: dict[object, int] = {}
+    return np.array([first.setdefault(s.canonical_key(), i) for i, s in enumerate(states)], dtype=np.int64)
+
+
+def _rotation_error_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], symmetric_turn: float) -> float:
+    """Degrees between two rotations, modulo a turn about the part's z of ``symmetric_turn`` degrees."""
+    relative = estimate[:3, :3].T @ truth[:3, :3]
+    angle = np.degrees(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)))
+    return float(abs((angle + symmetric_turn / 2) % symmetric_turn - symmetric_turn / 2))
+
+
+def image_rows(data: str | Path, out: str | Path, min_visible: int = 10) -> dict[str, object]:
+    """The VIDEO-only row, the true-state-best rate and the pose errors (module docstring) from a
+    :func:`score_images` run ``out``; writes ``out/summary.json`` and ``out/registration.csv``."""
+    out = Path(out)
+    dataset = load_dataset(data)
+    videos, sequences, states = keyframed_vocabulary(dataset)
+    config = json.loads((out / "config.json").read_text())
+    if config.get("states") != [str(s) for s in states]:
+        raise ImageRunError(f"{out}: its candidate states are not those of {data}'s labels; score this dataset again")
+    settings = settings_from_config(config["settings"])
+    scorer = ImageScorer(dataset.model, dataset.rgbd, states, settings)
+    canonical = _canonical_indices(states)
+    index = {state: s for s, state in enumerate(states)}
+    names = list(dataset.model.part_names)
+    half = ImageCamera.from_settings(dataset.rgbd, 2)
+    edits, best_hits, best_total, rows = [], 0, 0, []
+    for video in videos:
+        path = out / "image_scores" / f"{video.name}.npz"
+        if not path.is_file():
+            raise ImageRunError(f"{out}: no image scores for video '{video.name}' ({path.name}); run the scoring first")
+        with np.load(path) as stored:
+            scores, params, frames = stored["scores"], stored["params"], stored["frames"]
+            refined, tables = stored["refined"], stored["T_camera_table"]
+        others = {s for v in videos if v.name != video.name for s in sequences[v.name]}
+        columns = np.array([s for s, state in enumerate(states) if state in others])
+        truth = sequences[video.name]
+        predicted = [int(canonical[columns[np.argmax(scores[k, columns])]]) for k in range(len(truth))]
+        true_labels = [int(canonical[index[state]]) if state in others else -1 - k for k, state in enumerate(truth)]
+        edits.append(edit_score(np.array(predicted), np.array(true_labels)))
+        best_total += sum(label >= 0 for label in true_labels)
+        best_hits += sum(p == t for p, t in zip(predicted, true_labels))
+        rows.extend(_pose_errors(dataset, video, truth, scorer, params, refined, frames, tables, names, half,
+                                 min_visible))
+    millimetres = np.array([r[6] for r in rows])
+    degrees = np.array([r[7] for r in rows])
+    summary = {
+        "videos": len(videos), "keyframes": int(sum(len(v.keyframes) for v in videos)), "states": len(states),
+        "components": len(scorer.templates),
+        "video_only_edit": format_mean_std(np.array(edits)), "video_only_edit_paper": PAPER_VIDEO_ONLY_EDIT,
+        "per_video_edit": edits, "true_state_best": best_hits / max(best_total, 1), "true_state_best_of": best_total,
+        "pose_error_mm": {"median": float(np.median(millimetres)), "p90": float(np.percentile(millimetres, 90))},
+        "pose_error_deg": {"median": float(np.median(degrees)), "p90": float(np.percentile(degrees, 90))},
+        "visible_parts": len(rows),
+    }
+    atomic_write(out / "summary.json", json.dumps(summary, indent=1))
+    header = ["video", "segment", "frame", "component", "part", "visible_px", "error_mm", "error_deg", "refined"]
+    atomic_write(out / "registration.csv", csv_text([header] + [list(r) for r in rows]))
+    return summary
+
+
+def _pose_errors(dataset: Dataset, video, truth: Sequence[AssemblyState], scorer: ImageScorer,  # noqa: ANN001
+                 params: NDArray[np.float64], refined: NDArray[np.bool_], frames: NDArray[np.int64],
+                 tables: NDArray[np.float64], names: list[str], half: ImageCamera, min_visible: int) -> list[tuple]:
+    """Rows (video, segment, frame, component, part, visible pixels, mm, degrees, refined) of
+    the true components' visible parts (module docstring)."""
+    from factorasm.factors.image.templates import component_key
+
+    poses_path = dataset.root / "truth" / f"{video.name}.npz"
+    if not poses_path.is_file():
+        return []
+    with np.load(poses_path) as stored:
+        true_frames, true_poses = stored["frames"], stored["poses"]
+    keys = {t.key: c for c, t in enumerate(scorer.templates)}
+    rows = []
+    for k, (keyframe, state) in enumerate(zip(video.keyframes, truth)):
+        frame = int(frames[k])
+        where = np.flatnonzero(true_frames == video.rgbd.frames[frame])
+        if len(where) == 0:
+            continue
+        poses = true_poses[where[0]]
+        T_world_table = scorer.fine.T_world_camera @ tables[k]
+        for component in state.components:
+            if len(component) < 2:
+                continue
+            c = keys[component_key(state, component)]
+            template = scorer.templates[c]
+            estimate = T_world_table @ base_pose(params[k, c])
+            placed = [(shape, poses[names.index(p)]) for shape, p in zip(template.shapes, template.parts)]
+            shown = render(half, placed).brick
+            for j, part in enumerate(template.parts):
+                visible = int((shown == j).sum())
+                if visible < min_visible:
+                    continue
+                shape, true_pose = template.shapes[j], poses[names.index(part)]
+                centre = np.array([0.0, 0.0, shape.height / 2, 1.0])
+                part_pose = estimate @ template.T_base_part[j]
+                millimetres = 1000 * float(np.linalg.norm((part_pose @ centre)[:3] - (true_pose @ centre)[:3]))
+                turn = 90.0 if np.isclose(shape.half_x, shape.half_y) else 180.0
+                rows.append((video.name, keyframe.segment, frame, c, part, visible, round(millimetres, 3),
+                             round(_rotation_error_deg(part_pose, true_pose, turn), 3), bool(refined[k, c])))
+    return rows

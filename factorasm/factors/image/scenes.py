@@ -1,0 +1,189 @@
+"""Scoring every candidate state at every keyframe of a video, sharing work across states.
+
+A state's image score (:mod:`.registration`) is the sum of its components' scores (parts
+joined into one rigid body; a single brick is not rendered: loose bricks lie in the basket or
+anywhere, so the template asserts nothing about them). Components recur across states, so
+:class:`ImageScorer` registers each **distinct** component once per keyframe and sums:
+
+1. **Screening.** Every component is scored at its best start (the poses the frame's colour
+   patches suggest, and its registration at the previous keyframe: the warm start), without
+   refinement. A component whose colours the frame does not show has no patch start and takes
+   the floor (out of view) unless its warm start does better.
+2. **Refinement** of the ``refine_top`` components that screened best, from their screened pose
+   and their warm start.
+
+Every score is the cost of one pose at the fine scale, so screened and refined scores are
+comparable; refinement only raises a score. The basket and anything else that stays put is
+found once per video (:func:`~.views.static_mask`, on every ``static_stride``-th stored frame, at
+the coarse scale), and so is each component's floor (at the first keyframe: the out-of-view
+cost depends on the camera, not on the frame).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from factorasm.assembly import AssemblyModel, AssemblyState
+from factorasm.data.format.manifest import RGBDSettings
+from factorasm.factors.image.anchors import colour_patches
+from factorasm.factors.image.bricks import ImageGeometryError, brick_shapes
+from factorasm.factors.image.camera import ImageCamera
+from factorasm.factors.image.registration import Registration, ResidualWeights, SearchSettings, floor_cost, register
+from factorasm.factors.image.skin import colour_hue
+from factorasm.factors.image.templates import ComponentKey, ComponentTemplate, component_key, component_template
+from factorasm.factors.image.views import colour_feature, prepare_view, static_mask
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ImageScoreSettings:
+    """The residual ``weights``, the ``search``, how many components are refined per keyframe
+    (``refine_top``), and the static mask's ``static_share`` and ``static_stride``."""
+
+    weights: ResidualWeights = field(default_factory=ResidualWeights)
+    search: SearchSettings = field(default_factory=SearchSettings)
+    refine_top: int = 6
+    static_share: float = 0.9
+    static_stride: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("refine_top", "static_stride"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "refine_top" else 1):
+                raise ImageGeometryError(f"image score setting {name} must be a whole number "
+                                         f">= {0 if name == 'refine_top' else 1}, got {value!r}")
+        if not 0 < self.static_share <= 1:
+            raise ImageGeometryError(f"static_share must lie in (0, 1], got {self.static_share!r}")
+
+
+@dataclass(frozen=True)
+class VideoImageScores:
+    """One video's scores: per keyframe (K,) its ``segments`` and stored ``frames``, ``scores``
+    (K, S) of the scorer's states, and per (keyframe, component) (K, C) the registrations'
+    ``params`` (K, C, 6), ``component_scores``, ``refined`` and ``floor``; ``T_camera_table``
+    (K, 4, 4) the table frame the poses are in, and ``seconds`` (K,) the time each keyframe took."""
+
+    segments: NDArray[np.int64]
+    frames: NDArray[np.int64]
+    scores: Array
+    params: Array
+    component_scores: Array
+    refined: NDArray[np.bool_]
+    floor: NDArray[np.bool_]
+    T_camera_table: Array
+    seconds: Array
+
+
+def part_features(model: AssemblyModel) -> dict[str, Array]:
+    """The colour feature (2,) of every part's colour in the model file (:func:`~.views.colour_feature`)."""
+    missing = [p for p in model.part_names if p not in model.part_colors]
+    if missing:
+        raise ImageGeometryError(f"model {model.name!r}: part {missing[0]!r} has no colour in part_colors; the image "
+                                 f"factor needs every part's colour")
+    return {p: colour_feature(np.round(np.array(c) * 255).astype(np.uint8).reshape(1, 1, 3))[0, 0]
+            for p, c in model.part_colors.items()}
+
+
+def palette_of(model: AssemblyModel) -> tuple[Array, dict[str, int]]:
+    """The distinct colour features of the model's parts (P, 2), and each part's index in them."""
+    features = part_features(model)
+    palette = np.array(sorted({tuple(f) for f in features.values()}))
+    return palette, {p: int(np.argmin(((palette - f) ** 2).sum(axis=1))) for p, f in features.items()}
+
+
+class ImageScorer:
+    """Scores ``states`` (the candidate states) in a video's keyframes (module docstring)."""
+
+    def __init__(self, model: AssemblyModel, rgbd: RGBDSettings, states: Sequence[AssemblyState],
+                 settings: ImageScoreSettings = ImageScoreSettings()) -> None:
+        self.model, self.states, self.settings = model, list(states), settings
+        for state in self.states:
+            if state.model is not model and state.model.name != model.name:
+                raise ImageGeometryError(f"a candidate state is of model {state.model.name!r}, not {model.name!r}")
+        search = settings.search
+        self.coarse = ImageCamera.from_settings(rgbd, search.coarse_scale)
+        self.fine = ImageCamera.from_settings(rgbd, search.fine_scale)
+        features = part_features(model)
+        self.palette, self.part_palette = palette_of(model)
+        self.brick_hues = sorted({colour_hue(c) for c in model.part_colors.values()})
+        shapes = brick_shapes(model)
+        keys: dict[ComponentKey, int] = {}
+        self.templates: list[ComponentTemplate] = []
+        self.state_components: list[list[int]] = []
+        for state in self.states:
+            mine = []
+            for component in state.components:
+                if len(component) < 2:
+                    continue
+                key = component_key(state, component)
+                if key not in keys:
+                    keys[key] = len(self.templates)
+                    self.templates.append(component_template(state, component, shapes, features))
+                mine.append(keys[key])
+            self.state_components.append(mine)
+        self.part_colours = [np.array([self.part_palette[p] for p in t.parts]) for t in self.templates]
+
+    def score_video(self, video) -> VideoImageScores:  # noqa: ANN001 - a dataset Video
+        """Every keyframe of ``video`` (a :class:`~factorasm.data.format.dataset.Video` with RGB-D
+        frames and keyframes) scored for every candidate state."""
+        if video.rgbd is None or not video.keyframes:
+            raise ImageGeometryError(f"video {video.name!r} has no RGB-D frames or no keyframes to score")
+        settings, search = self.settings, self.settings.search
+        stored = range(0, len(video.rgbd.frames), settings.static_stride)
+        depths = [video.rgbd.depth_m(i) for i in stored]
+        try:
+            coarse_static = static_mask(self.coarse, depths, settings.static_share)
+        except ImageGeometryError as error:
+            raise ImageGeometryError(f"video {video.name!r}: {error}") from None
+        factor = search.coarse_scale // search.fine_scale
+        static = {self.coarse.scale: coarse_static,
+                  self.fine.scale: np.kron(coarse_static, np.ones((factor, factor), dtype=bool)).astype(bool)}
+        stamps = np.asarray(video.rgbd.timestamps, dtype=np.float64)
+        count, components = len(video.keyframes), len(self.templates)
+        params = np.zeros((count, components, 6))
+        scores = np.zeros((count, components))
+        refined = np.zeros((count, components), dtype=bool)
+        floor = np.zeros((count, components), dtype=bool)
+        seconds, frames = np.zeros(count), np.zeros(count, dtype=np.int64)
+        tables = np.zeros((count, 4, 4))
+        previous: list[Registration | None] = [None] * components
+        floors: list[float] = []
+        for k, keyframe in enumerate(video.keyframes):
+            started = time.perf_counter()
+            frame = int(np.argmin(np.abs(stamps - keyframe.timestamp)))
+            frames[k] = frame
+            where = f"{video.name} keyframe {keyframe.segment} (stored frame {frame})"
+            rgb, depth = video.rgbd.rgb(frame), video.rgbd.depth_m(frame)
+            coarse = prepare_view(self.coarse, rgb, depth, self.brick_hues, static[self.coarse.scale], where)
+            fine = coarse if search.fine_scale == search.coarse_scale else \
+                prepare_view(self.fine, rgb, depth, self.brick_hues, static[self.fine.scale], where)
+            patches = colour_patches(coarse, self.palette)
+            tables[k] = fine.T_camera_table
+            if not floors:
+                floors = [floor_cost(fine, template, settings.weights, search.spacing_m) for template in self.templates]
+            found = []
+            for c, template in enumerate(self.templates):
+                warm = [] if previous[c] is None or previous[c].floor else [previous[c].params]
+                found.append(register(coarse, fine, template, self.part_colours[c], patches, settings.weights, search,
+                                      warm, refine=False, floor=floors[c]))
+            for c in np.argsort([-r.score for r in found], kind="stable")[:settings.refine_top]:
+                warm = [found[c].params] + ([] if previous[c] is None or previous[c].floor else [previous[c].params])
+                better = register(coarse, fine, self.templates[c], self.part_colours[c], (), settings.weights, search,
+                                  warm, refine=True, floor=floors[c])
+                if better.score >= found[c].score:
+                    found[c] = better
+            for c, registration in enumerate(found):
+                params[k, c], scores[k, c] = registration.params, registration.score
+                refined[k, c], floor[k, c] = registration.refined, registration.floor
+            previous = list(found)
+            seconds[k] = time.perf_counter() - started
+        state_scores = np.array([[scores[k, mine].sum() for mine in self.state_components] for k in range(count)])
+        segments = np.array([keyframe.segment for keyframe in video.keyframes], dtype=np.int64)
+        return VideoImageScores(segments, frames, state_scores.reshape(count, len(self.states)), params, scores,
+                                refined, floor, tables, seconds)

@@ -1,0 +1,77 @@
+"""The image scoring run on a small blocks twin: every keyframe scored for every candidate state,
+one task per video with a failure kept apart, resume, and the VIDEO-only row with its pose errors
+against the simulation's truth."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from factorasm.executors import Executor
+from factorasm.experiments.image_assembly import ImagePlan, ImageRunError, image_rows, score_images
+from factorasm.factors.image.scenes import ImageScoreSettings
+from tests.conftest import sparse_blocks_twin
+
+SETTINGS = ImageScoreSettings(refine_top=2)
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory):
+    return sparse_blocks_twin(tmp_path_factory.mktemp("image_run") / "twin", seed=5, videos=2)
+
+
+def test_every_keyframe_is_scored_for_every_state_and_the_row_reads_the_scores(twin, tmp_path) -> None:
+    out = tmp_path / "run"
+    folder = score_images(ImagePlan(str(twin), SETTINGS), out, Executor())
+    config = json.loads((out / "config.json").read_text())
+    files = sorted(folder.glob("*.npz"))
+    assert len(files) == 2
+    for path in files:
+        with np.load(path) as stored:
+            assert stored["scores"].shape == (len(stored["segments"]), len(config["states"]))
+            assert np.isfinite(stored["scores"]).all() and stored["refined"].sum(axis=1).max() <= 2
+    summary = image_rows(twin, out)
+    assert summary["videos"] == 2 and summary["visible_parts"] > 0
+    assert summary["pose_error_mm"]["median"] < 3.0, summary["pose_error_mm"]  # the registration finds the bricks
+    assert 0.0 <= summary["true_state_best"] <= 1.0 and len(summary["per_video_edit"]) == 2
+    # resume keeps what is written
+    stamp = os.stat(files[0]).st_mtime_ns
+    score_images(ImagePlan(str(twin), SETTINGS), out, Executor(), resume=True)
+    assert os.stat(files[0]).st_mtime_ns == stamp
+    # another configuration is refused, not mixed in
+    with pytest.raises(ImageRunError, match="another configuration"):
+        score_images(ImagePlan(str(twin), replace(SETTINGS, refine_top=3)), out, Executor(), resume=True)
+
+
+def test_a_video_that_fails_is_reported_after_the_other_is_written(twin, tmp_path) -> None:
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(twin, broken)
+    import cv2
+
+    video = sorted(p for p in broken.iterdir() if (p / "keyframes.csv").is_file())[0]
+    for frame in (video / "depth").iterdir():  # a sensor that read nothing
+        cv2.imwrite(str(frame), np.zeros_like(cv2.imread(str(frame), cv2.IMREAD_UNCHANGED)))
+    out = tmp_path / "run"
+    with pytest.raises(ImageRunError, match=rf"1 video\(s\) failed, first {video.name}: .*video '{video.name}'"
+                                            rf": the static mask needs at least one depth frame with the table in "
+                                            rf"view.*--resume"):
+        score_images(ImagePlan(str(broken), SETTINGS), out, Executor())
+    assert [p.stem for p in (out / "image_scores").glob("*.npz")] != [] and \
+        not (out / "image_scores" / f"{video.name}.npz").exists()
+
+
+def test_the_image_benchmark_times_the_renderers_and_a_keyframe(twin) -> None:
+    from benchmarks.image import bench_image
+
+    figures = bench_image(data=twin, repeats=1)
+    rates = figures["renders_per_s"]
+    assert set(rates) == {"splat_240x320", "splat_120x160", "exact_240x320", "exact_120x160"}
+    assert figures["splat_over_exact"]["240x320"] > 1  # the registration renderer is the faster one
+    assert 0 < figures["registration_s"]["screened"] < figures["registration_s"]["refined"]
+    assert figures["keyframe_s"]["keyframes"] >= 1 and figures["distinct_components"] >= 1
