@@ -6,8 +6,9 @@ what a template pixel costs where the frame shows nothing to compare (skin, no d
 the basket, beyond the image). The paper ignores such pixels (``kappa = 0``); then a component
 the frame does not show can hide under a hand or outside the image for free, and ties the true
 state. For each ``kappa`` of a grid this scores the keyframes of ``--videos`` of the seed-2
-twin for every candidate state of its keyframed videos and prints how often the true state (up
-to the model's symmetries) scores best, and is among the best three.
+twin for every candidate state of its keyframed videos and prints how often the true state (as
+the image sees it: :func:`~factorasm.factors.image.templates.state_key`) scores best, and is among
+the best three.
 
     python benchmarks/calibrate_image_unseen.py --data BLOCKS2 [--kappas 0,0.25,1,3] [--out FILE.json]
 """
@@ -25,6 +26,7 @@ from factorasm.data.format.dataset import load_dataset
 from factorasm.experiments.image_assembly import keyframed_vocabulary
 from factorasm.factors.image.registration import ResidualWeights
 from factorasm.factors.image.scenes import ImageScorer, ImageScoreSettings
+from factorasm.factors.image.templates import state_key
 from factorasm.files import atomic_write
 
 VIDEOS = "v003,v005,v009,v010,v011,v015,v020"
@@ -32,20 +34,22 @@ VIDEOS = "v003,v005,v009,v010,v011,v015,v020"
 
 
 def true_state_ranks(data: str | Path, videos: list[str], kappa: float) -> list[int]:
-    """Per keyframe of ``videos``, how many candidate states score above the true one (0 where
-    the best is equivalent to it)."""
+    """Per keyframe of ``videos``, how many candidate states the image tells apart from the true
+    one score above it."""
     dataset = load_dataset(data)
     keyframed, sequences, states = keyframed_vocabulary(dataset)
     settings = replace(ImageScoreSettings(), weights=ResidualWeights(unseen_cost=kappa))
     scorer = ImageScorer(dataset.model, dataset.rgbd, states, settings)
+    keys = [state_key(state, scorer.shapes) for state in states]
     index = {state: s for s, state in enumerate(states)}
     by_name = {v.name: v for v in keyframed}
     ranks = []
     for name in videos:
         scores = scorer.score_video(by_name[name]).scores
         for k, state in enumerate(sequences[name]):
-            best = int(np.argmax(scores[k]))
-            ranks.append(0 if states[best].equivalent(state) else int((scores[k] > scores[k, index[state]]).sum()))
+            true = keys[index[state]]
+            apart = np.array([key != true for key in keys])
+            ranks.append(int((scores[k][apart] > scores[k, index[state]]).sum()))
     return ranks
 
 

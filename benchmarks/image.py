@@ -53,7 +53,7 @@ def bench_image(seed: int = 0, data: str | Path | None = None, repeats: int = 3,
     joined = [c for c in state.components if len(c) > 1] or [max(state.components, key=len)]
     component = max(joined, key=len)
     keys = {t.key: c for c, t in enumerate(scorer.templates)}
-    c = keys.get(component_key(state, component))
+    c = keys.get(component_key(state, component, scorer.shapes))
     if c is None:
         raise ValueError(f"{data}: the benchmark's keyframe ({video.name}, segment {k}) shows no joined component")
     template, colours = scorer.templates[c], scorer.part_colours[c]

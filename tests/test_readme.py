@@ -185,3 +185,37 @@ def test_the_readme_imu_only_rows_are_the_recorded_rows():
     readme = [cell.replace(" ± ", "+/-") for _, cell in found[0][1:]]
     recorded = json.loads((IMU_RECORDS / "seed0" / "imu_assembly.json").read_text())
     assert readme == [row["edit"] for row in recorded]
+
+IMAGE_RECORDS = ROOT / "benchmarks" / "results" / "image_assembly"
+
+
+def _image_cells(summary: dict) -> list[str]:
+    """A run's row of the README's image table, as the README writes it."""
+    edit = summary["video_only_edit"].replace("+/-", " ± ")
+    best = f"{100 * summary['true_state_best']:.1f}% of {summary['true_state_best_of']}"
+    mm, deg = summary["pose_error_mm"], summary["pose_error_deg"]
+    return [edit, best, f"{mm['median']:.2f} mm / {deg['median']:.2f}°", f"{mm['p90']:.2f} mm / {deg['p90']:.2f}°"]
+
+
+def test_the_readme_image_table_is_the_recorded_runs():
+    """The image factor's table (header 'template registration'): its seed-0 and seed-1 rows
+    are seedN/summary.json of benchmarks/results/image_assembly."""
+    found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0][0] == "template registration"]
+    assert len(found) == 1
+    header, *rows = found[0]
+    assert header[1:] == ["VIDEO-only edit", "true state best", "pose error, median", "pose error, 90th percentile"]
+    by_name = {r[0]: r[1:] for r in rows}
+    for seed, name in ((0, "seed 0 (the default)"), (1, "seed 1, nothing tuned on it")):
+        summary = json.loads((IMAGE_RECORDS / f"seed{seed}" / "summary.json").read_text())
+        assert by_name[name] == _image_cells(summary)
+    assert by_name["paper (Jones et al.'s registration)"][0] == "43.5 ± 23.0"
+
+
+def test_the_readme_kappa_table_is_the_recorded_seed_2_grid():
+    found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0][0] == "kappa, on seed 2"]
+    assert len(found) == 1
+    header, *rows = found[0]
+    assert header[1:] == ["true state best", "true state in the best 3"]
+    recorded = json.loads((IMAGE_RECORDS / "calibration_seed2" / "kappa.json").read_text())
+    assert rows == [[f"{r['kappa']:g}" + (" (the default)" if r["kappa"] == 1 else ""),
+                     f"{100 * r['true_best']:.1f}%", f"{100 * r['true_in_top3']:.1f}%"] for r in recorded]

@@ -23,8 +23,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     options.data_argument(rows, "a blocks dataset folder (RGB-D frames, keyframes and labels)")
     options.out_option(rows, "results folder", required=True)
     options.folder_rule_options(rows, resume=True)
-    rows.add_argument("--refine-top", type=int, default=None, metavar="N",
-                      help="components refined per keyframe (default: the scorer's, 6)")
+    rows.add_argument("--refine-share", type=float, default=None, metavar="R",
+                      help="refine a component whose screened score reaches R of its ideal score (default: the "
+                           "scorer's, 0.7; above 1: none)")
     rows.add_argument("--executor", choices=["local", "dask"], default="local", help="where videos run")
     options.workers_option(rows, default=2, what="videos scored at once (1: one after another in this process)")
     rows.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
@@ -41,8 +42,8 @@ def _image_assembly(args: argparse.Namespace) -> int:
     from factorasm.factors.image.scenes import ImageScoreSettings
 
     settings = ImageScoreSettings()
-    if args.refine_top is not None:
-        settings = replace(settings, refine_top=args.refine_top)
+    if args.refine_share is not None:
+        settings = replace(settings, refine_share=args.refine_share)
     claim_folder(args.out, overwrite=args.overwrite, resume=args.resume, inputs=[args.data])
     plan = ImagePlan(str(args.data), settings)
     if args.workers == 1 and args.executor == "local":
@@ -63,5 +64,9 @@ def _image_assembly(args: argparse.Namespace) -> int:
         mm, deg = summary["pose_error_mm"], summary["pose_error_deg"]
         print(f"  registration error        {mm['median']:.2f} mm / {deg['median']:.2f} deg median, "
               f"{mm['p90']:.2f} mm / {deg['p90']:.2f} deg 90th percentile ({summary['visible_parts']} visible parts)")
+        if summary["refined_share"]:
+            mm, deg = summary["refined_pose_error_mm"], summary["refined_pose_error_deg"]
+            print(f"  of the refined ({100 * summary['refined_share']:.0f}%)  {mm['median']:.2f} mm / "
+                  f"{deg['median']:.2f} deg median, {mm['p90']:.2f} mm / {deg['p90']:.2f} deg 90th percentile")
     print(f"results in {args.out}")
     return 0

@@ -12,16 +12,18 @@ video is reported after the others, and ``resume`` keeps what is written.
 video out, ground-truth segments and keyframes, no sequence model. A test video's vocabulary is
 every state the *other* keyframed videos pass through; each segment's keyframe predicts the
 vocabulary state of highest image score, and the edit score compares the predicted and true
-state sequences. States the image cannot tell apart are those equal up to the model's
-symmetries (:meth:`AssemblyState.equivalent`): they render alike, so a prediction equivalent to
-the truth counts as the truth (the same for the IMU-only row's partition ties would be unfair:
-those states differ in the world). Beside the edit score the rows give how often the true state
+state sequences. States are compared as the image sees them
+(:func:`~factorasm.factors.image.templates.state_key`): the same bricks, by colour, in the same
+relative poses, whichever studs the labels name (a 2x4 turned half round is the same brick);
+such states render alike and count as one. The model's own symmetries are wider (they swap
+bricks of one shape, whatever their colour), so they are not used here. Beside the edit score the rows give how often the true state
 scores best (keyframes whose true state is in the vocabulary) and, from the simulation's truth
 (``DATA/truth/VIDEO.npz``, read only here), each true component's registration error: for every
 part that shows (at least ``min_visible`` pixels at half resolution when the true poses are
 rendered), the distance between its body centres (millimetres) and the angle between its
-rotations modulo its own symmetry (degrees). Parts hidden under others are left out, since
-nothing in the frame places them (a 2x2 under a 2x4 can sit at either end).
+rotations modulo its own symmetry (degrees), over all of them and over those whose component
+was refined at that keyframe (the others kept their best start). Parts hidden under others are
+left out, since nothing in the frame places them (a 2x2 under a 2x4 can sit at either end).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from factorasm.experiments.run_folders import record_run_config
 from factorasm.factors.image import ImageCamera, render
 from factorasm.factors.image.registration import ResidualWeights, SearchSettings, base_pose
 from factorasm.factors.image.scenes import ImageScorer, ImageScoreSettings, VideoImageScores
+from factorasm.factors.image.templates import component_key, state_key
 from factorasm.factors.imu.connections import labelled_intervals
 from factorasm.files import atomic_write, csv_text
 
@@ -151,17 +154,16 @@ def score_images(plan: ImagePlan, out: str | Path, executor: Executor | None = N
     return folder
 
 
-def _canonical_indices(states: Sequence[AssemblyState]) -> NDArray[np.int64]:
-    """(S,) for each state the index of the first state equivalent to it."""
-    first: dict[object, int] = {}
-    return np.array([first.setdefault(s.canonical_key(), i) for i, s in enumerate(states)], dtype=np.int64)
-
-
 def _rotation_error_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], symmetric_turn: float) -> float:
-    """Degrees between two rotations, modulo a turn about the part's z of ``symmetric_turn`` degrees."""
-    relative = estimate[:3, :3].T @ truth[:3, :3]
-    angle = np.degrees(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)))
-    return float(abs((angle + symmetric_turn / 2) % symmetric_turn - symmetric_turn / 2))
+    """Degrees between two rotations, the least over the truth turned about its own z by every
+    multiple of ``symmetric_turn`` degrees (the same brick either way)."""
+    angles = []
+    for k in range(int(round(360.0 / symmetric_turn))):
+        a = np.radians(k * symmetric_turn)
+        turned = truth[:3, :3] @ np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        relative = estimate[:3, :3].T @ turned
+        angles.append(np.degrees(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0))))
+    return float(min(angles))
 
 
 def image_rows(data: str | Path, out: str | Path, min_visible: int = 10) -> dict[str, object]:
@@ -170,43 +172,53 @@ def image_rows(data: str | Path, out: str | Path, min_visible: int = 10) -> dict
     out = Path(out)
     dataset = load_dataset(data)
     videos, sequences, states = keyframed_vocabulary(dataset)
+    if len(videos) < 2:
+        raise ImageRunError(f"{data}: leaving one video out needs at least two keyframed videos, found {len(videos)}")
     config = json.loads((out / "config.json").read_text())
     if config.get("states") != [str(s) for s in states]:
         raise ImageRunError(f"{out}: its candidate states are not those of {data}'s labels; score this dataset again")
     settings = settings_from_config(config["settings"])
     scorer = ImageScorer(dataset.model, dataset.rgbd, states, settings)
-    canonical = _canonical_indices(states)
+    keys = [state_key(state, scorer.shapes) for state in states]
+    first: dict[frozenset, int] = {}
+    canonical = np.array([first.setdefault(key, s) for s, key in enumerate(keys)], dtype=np.int64)
     index = {state: s for s, state in enumerate(states)}
     names = list(dataset.model.part_names)
     half = ImageCamera.from_settings(dataset.rgbd, 2)
-    edits, best_hits, best_total, rows = [], 0, 0, []
+    edits, best_hits, best_total, rows, floor_parts = [], 0, 0, [], 0
     for video in videos:
         path = out / "image_scores" / f"{video.name}.npz"
         if not path.is_file():
             raise ImageRunError(f"{out}: no image scores for video '{video.name}' ({path.name}); run the scoring first")
         with np.load(path) as stored:
             scores, params, frames = stored["scores"], stored["params"], stored["frames"]
-            refined, tables = stored["refined"], stored["T_camera_table"]
-        others = {s for v in videos if v.name != video.name for s in sequences[v.name]}
-        columns = np.array([s for s, state in enumerate(states) if state in others])
+            refined, floored, tables = stored["refined"], stored["floor"], stored["T_camera_table"]
+        others = {keys[index[s]] for v in videos if v.name != video.name for s in sequences[v.name]}
+        columns = np.array([s for s in range(len(states)) if keys[s] in others], dtype=np.intp)
         truth = sequences[video.name]
         predicted = [int(canonical[columns[np.argmax(scores[k, columns])]]) for k in range(len(truth))]
-        true_labels = [int(canonical[index[state]]) if state in others else -1 - k for k, state in enumerate(truth)]
+        true_labels = [int(canonical[index[state]]) if keys[index[state]] in others else -1 - k
+                       for k, state in enumerate(truth)]
         edits.append(edit_score(np.array(predicted), np.array(true_labels)))
         best_total += sum(label >= 0 for label in true_labels)
         best_hits += sum(p == t for p, t in zip(predicted, true_labels))
-        rows.extend(_pose_errors(dataset, video, truth, scorer, params, refined, frames, tables, names, half,
-                                 min_visible))
+        found, lost = _pose_errors(dataset, video, truth, scorer, params, refined, floored, frames, tables, names,
+                                   half, min_visible)
+        rows.extend(found)
+        floor_parts += lost
     millimetres = np.array([r[6] for r in rows])
     degrees = np.array([r[7] for r in rows])
+    refined = np.array([r[8] for r in rows], dtype=bool)
     summary = {
         "videos": len(videos), "keyframes": int(sum(len(v.keyframes) for v in videos)), "states": len(states),
         "components": len(scorer.templates),
         "video_only_edit": format_mean_std(np.array(edits)), "video_only_edit_paper": PAPER_VIDEO_ONLY_EDIT,
         "per_video_edit": edits, "true_state_best": best_hits / max(best_total, 1), "true_state_best_of": best_total,
-        "pose_error_mm": {"median": float(np.median(millimetres)), "p90": float(np.percentile(millimetres, 90))},
-        "pose_error_deg": {"median": float(np.median(degrees)), "p90": float(np.percentile(degrees, 90))},
-        "visible_parts": len(rows),
+        "pose_error_mm": _quantiles(millimetres), "pose_error_deg": _quantiles(degrees),
+        "visible_parts": len(rows), "visible_parts_out_of_view": floor_parts,
+        "refined_share": float(refined.mean()) if len(rows) else 0.0,
+        "refined_pose_error_mm": _quantiles(millimetres[refined]),
+        "refined_pose_error_deg": _quantiles(degrees[refined]),
     }
     atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     header = ["video", "segment", "frame", "component", "part", "visible_px", "error_mm", "error_deg", "refined"]
@@ -214,20 +226,28 @@ def image_rows(data: str | Path, out: str | Path, min_visible: int = 10) -> dict
     return summary
 
 
+def _quantiles(values: NDArray[np.float64]) -> dict[str, float | None]:
+    """The median and the 90th percentile (None for no values)."""
+    if len(values) == 0:
+        return {"median": None, "p90": None}
+    return {"median": float(np.median(values)), "p90": float(np.percentile(values, 90))}
+
+
 def _pose_errors(dataset: Dataset, video, truth: Sequence[AssemblyState], scorer: ImageScorer,  # noqa: ANN001
-                 params: NDArray[np.float64], refined: NDArray[np.bool_], frames: NDArray[np.int64],
-                 tables: NDArray[np.float64], names: list[str], half: ImageCamera, min_visible: int) -> list[tuple]:
+                 params: NDArray[np.float64], refined: NDArray[np.bool_], floored: NDArray[np.bool_],
+                 frames: NDArray[np.int64], tables: NDArray[np.float64], names: list[str], half: ImageCamera,
+                 min_visible: int) -> tuple[list[tuple], int]:
     """Rows (video, segment, frame, component, part, visible pixels, mm, degrees, refined) of
-    the true components' visible parts (module docstring)."""
-    from factorasm.factors.image.templates import component_key
+    the true components' visible parts (module docstring), and the count of visible parts whose
+    component scored its out-of-view floor (no pose to compare)."""
 
     poses_path = dataset.root / "truth" / f"{video.name}.npz"
     if not poses_path.is_file():
-        return []
+        return [], 0
     with np.load(poses_path) as stored:
         true_frames, true_poses = stored["frames"], stored["poses"]
     keys = {t.key: c for c, t in enumerate(scorer.templates)}
-    rows = []
+    rows, lost = [], 0
     for k, (keyframe, state) in enumerate(zip(video.keyframes, truth)):
         frame = int(frames[k])
         where = np.flatnonzero(true_frames == video.rgbd.frames[frame])
@@ -238,7 +258,7 @@ def _pose_errors(dataset: Dataset, video, truth: Sequence[AssemblyState], scorer
         for component in state.components:
             if len(component) < 2:
                 continue
-            c = keys[component_key(state, component)]
+            c = keys[component_key(state, component, scorer.shapes)]
             template = scorer.templates[c]
             estimate = T_world_table @ base_pose(params[k, c])
             placed = [(shape, poses[names.index(p)]) for shape, p in zip(template.shapes, template.parts)]
@@ -247,6 +267,9 @@ def _pose_errors(dataset: Dataset, video, truth: Sequence[AssemblyState], scorer
                 visible = int((shown == j).sum())
                 if visible < min_visible:
                     continue
+                if floored[k, c]:
+                    lost += 1
+                    continue
                 shape, true_pose = template.shapes[j], poses[names.index(part)]
                 centre = np.array([0.0, 0.0, shape.height / 2, 1.0])
                 part_pose = estimate @ template.T_base_part[j]
@@ -254,4 +277,4 @@ def _pose_errors(dataset: Dataset, video, truth: Sequence[AssemblyState], scorer
                 turn = 90.0 if np.isclose(shape.half_x, shape.half_y) else 180.0
                 rows.append((video.name, keyframe.segment, frame, c, part, visible, round(millimetres, 3),
                              round(_rotation_error_deg(part_pose, true_pose, turn), 3), bool(refined[k, c])))
-    return rows
+    return rows, lost

@@ -16,7 +16,7 @@ from factorasm.experiments.image_assembly import ImagePlan, ImageRunError, image
 from factorasm.factors.image.scenes import ImageScoreSettings
 from tests.conftest import sparse_blocks_twin
 
-SETTINGS = ImageScoreSettings(refine_top=2)
+SETTINGS = ImageScoreSettings(refine_share=0.9)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,7 @@ def test_every_keyframe_is_scored_for_every_state_and_the_row_reads_the_scores(t
     for path in files:
         with np.load(path) as stored:
             assert stored["scores"].shape == (len(stored["segments"]), len(config["states"]))
-            assert np.isfinite(stored["scores"]).all() and stored["refined"].sum(axis=1).max() <= 2
+            assert np.isfinite(stored["scores"]).all() and stored["scores"].std(axis=1).max() > 0
     summary = image_rows(twin, out)
     assert summary["videos"] == 2 and summary["visible_parts"] > 0
     assert summary["pose_error_mm"]["median"] < 3.0, summary["pose_error_mm"]  # the registration finds the bricks
@@ -44,7 +44,7 @@ def test_every_keyframe_is_scored_for_every_state_and_the_row_reads_the_scores(t
     assert os.stat(files[0]).st_mtime_ns == stamp
     # another configuration is refused, not mixed in
     with pytest.raises(ImageRunError, match="another configuration"):
-        score_images(ImagePlan(str(twin), replace(SETTINGS, refine_top=3)), out, Executor(), resume=True)
+        score_images(ImagePlan(str(twin), replace(SETTINGS, refine_share=0.8)), out, Executor(), resume=True)
 
 
 def test_a_video_that_fails_is_reported_after_the_other_is_written(twin, tmp_path) -> None:
@@ -75,3 +75,20 @@ def test_the_image_benchmark_times_the_renderers_and_a_keyframe(twin) -> None:
     assert figures["splat_over_exact"]["240x320"] > 1  # the registration renderer is the faster one
     assert 0 < figures["registration_s"]["screened"] < figures["registration_s"]["refined"]
     assert figures["keyframe_s"]["keyframes"] >= 1 and figures["distinct_components"] >= 1
+
+
+def test_the_image_assembly_command_scores_and_prints_the_row(twin, tmp_path, capsys) -> None:
+    from factorasm.cli.main import main
+
+    out = tmp_path / "cli"
+    assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1", "--refine-share", "2",
+                 "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads((out / "summary.json").read_text()) and printed["videos"] == 2
+    assert json.loads((out / "config.json").read_text())["settings"]["refine_share"] == 2
+    for path in (out / "image_scores").glob("*.npz"):
+        with np.load(path) as stored:
+            assert not stored["refined"].any()  # a share above 1: nothing is refined
+    # the folder rule: an existing run is not silently replaced
+    assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1"]) == 2
+    assert "--resume" in capsys.readouterr().err

@@ -234,3 +234,45 @@ def test_the_template_registration_factor_reads_cached_scores_with_a_fitted_weig
         ImageScoreObservations.create(["a", "b"], np.array([[0.0, np.nan]]))
     with pytest.raises(FactorConfigError, match="weight"):
         make_factor("template_registration", {"weight": -1.0})
+
+
+def test_per_block_poses_find_each_shown_brick_once_with_a_covariance(model) -> None:
+    from factorasm.factors.image.blocks import block_observations, block_templates, detect_blocks
+    from factorasm.factors.image.scenes import part_features
+
+    truth = _state(model, 0)
+    rgb, depth, template = _frame(model, truth, TRUE_POSE, seed=6, hand=False)
+    coarse, fine = _views(model, rgb, depth)
+    palette, part_palette = palette_of(model)
+    templates = block_templates(model, part_features(model))
+    patches = colour_patches(coarse, palette)
+    found = detect_blocks(coarse, fine, templates, part_palette, patches, OVERHEAD)
+    # the other 2x2 and 2x4 of each colour fit the same patches; each pixel goes to one brick
+    assert sorted(d.part for d in found) == ["blue_2x2", "red_2x4"]
+    for detection in found:
+        j = template.parts.index(detection.part)
+        true_pose = TRUE_POSE @ template.T_base_part[j]
+        assert np.linalg.norm(detection.T_world_part[:3, 3] - true_pose[:3, 3]) < 0.002
+        assert np.all(np.linalg.eigvalsh(detection.covariance) > 0)
+    observations = block_observations(model.part_names, [found, []])
+    assert observations.observed.sum(axis=1).tolist() == [2, 0]
+    # the control: without claiming pixels, a blue 2x4 is found on the blue 2x2's patch too
+    from factorasm.factors.image.registration import floor_cost, register
+
+    lone = register(coarse, fine, templates["blue_2x4"], np.array([part_palette["blue_2x4"]]), patches,
+                    floor=floor_cost(fine, templates["blue_2x4"], ResidualWeights()))
+    assert not lone.floor and lone.footprint >= 40
+
+
+def test_the_image_tells_states_apart_by_colour_and_pose_not_by_stud_labels(model) -> None:
+    from factorasm.factors.image.templates import state_key
+
+    shapes = brick_shapes(model)
+    left, centre, right = (state_key(_state(model, shift), shapes) for shift in (0, 1, 2))
+    # the 2x2 at the 2x4's right end is the one at its left end with the 2x4 turned half round
+    assert left == right and left != centre
+    recoloured = AssemblyState.from_joints(model, [Joint("green_2x2", j.contact_a if j.part_a == "blue_2x2" else
+                                                         j.contact_b, "red_2x4", j.contact_b if j.part_a ==
+                                                         "blue_2x2" else j.contact_a) for j in _state(model, 0).joints])
+    assert state_key(recoloured, shapes) != left  # one shape, another colour: the model's symmetry would merge them
+    assert recoloured.equivalent(_state(model, 0))

@@ -95,12 +95,23 @@ class ImageCamera:
         pixels, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), self.K, self.distortion)
         return pixels.reshape(-1, 2)
 
+    @cached_property
+    def _field_radius(self) -> float:
+        """5% beyond the undistorted normalised radius of the image's farthest corner."""
+        corners = np.array([[0.0, 0.0], [self.width - 1, 0.0], [0.0, self.height - 1],
+                            [self.width - 1, self.height - 1]])
+        return 1.05 * float(np.linalg.norm(undistort((corners - self.K[:2, 2]) / np.diag(self.K)[:2],
+                                                     self.distortion), axis=1).max())
+
     def pixels(self, points_camera: Array) -> Array:
         """(..., 2) ``(u, v)`` pixel coordinates at this camera's scale of (..., 3) camera-frame
-        points with Z > 0 (the module docstring's model, in numpy; :meth:`project` is OpenCV's)."""
+        points with Z > 0 (the module docstring's model, in numpy; :meth:`project` is OpenCV's).
+        Points outside the field of view (beyond its corners' undistorted radius, where a
+        polynomial distortion can fold far points back into the image) map to -1e6."""
         points = np.asarray(points_camera, dtype=np.float64)
         normalised = (points[..., :2] / points[..., 2:3]).reshape(-1, 2)
         distorted = distort(normalised, self.distortion, jacobian=False)[0]
+        distorted[np.linalg.norm(normalised, axis=1) > self._field_radius] = -1e6
         full = distorted * np.diag(self.K)[:2] + self.K[:2, 2]
         return ((full - (self.scale - 1) / 2) / self.scale).reshape(*points.shape[:-1], 2)
 

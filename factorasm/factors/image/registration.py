@@ -26,12 +26,13 @@ or outside the image at no cost and tie the true state.
    or 30 degrees) go on.
 2. **Refinement** (when asked: the scoring of many components refines only the most promising,
    :mod:`.scenes`): compass search (Kolda, Lewis and Torczon, SIAM Review 2003) on (x, y, yaw)
-   on the table at ``coarse_scale``, then at ``fine_scale``, then on all six degrees of freedom
-   for a component held above the table (height, roll and pitch added); the steps halve
-   together until the linear one is below ``tolerance``.
-3. **What X holds.** A component rests on the table (base height up to ``rest_m``) or is held:
-   higher than that, its footprint must touch a hand (``hand_contact`` pixels next to skin),
-   since nothing else holds it up. Without this, any component could float at the height of
+   at ``coarse_scale``, then at ``fine_scale``, then on all six degrees of freedom (height, roll
+   and pitch added: it finds a held pose where one fits better); the steps halve together until
+   the linear one is below ``tolerance``.
+3. **What X holds.** A component rests on the table (its base at most ``rest_m`` above it;
+   the base's height never goes below 0, though a tilt may dip a corner) or is held: higher
+   than that, its footprint must touch a hand (``hand_contact`` pixels next to skin at the
+   scale searched), since nothing else holds it up. Without this, any component could float at the height of
    what the frame shows and leave out the bricks under it, which the top view barely sees.
 4. **The floor.** Out of view is a pose too: every pixel unseen, ``cost = kappa A`` for the
    template's area ``A``. A component whose every start costs more (it fits nowhere) scores that.
@@ -153,23 +154,41 @@ def _unit(features: Array) -> Array:
     return np.where(length > 1e-12, features / np.maximum(length, 1e-12), 0.0)
 
 
-def pixel_errors(view: FrameView, rows: NDArray[np.intp], columns: NDArray[np.intp], depth: Array, feature: Array,
-                 weights: ResidualWeights) -> Array:
-    """(N,) ``e(I_p, T_p) - e(I_p, B_p)`` at seen pixels, ``kappa`` at unseen ones, for template
-    ``depth`` (N,) and ``feature`` (N, 2) at pixels (``rows``, ``columns``) of the view. The
+def _errors_against(view: FrameView, rows: NDArray[np.intp], columns: NDArray[np.intp], depth: Array,
+                    feature: Array, weights: ResidualWeights) -> Array:
+    """(N,) ``e(I_p, T)`` for a template of ``depth`` (N,) and ``feature`` (N, 2) or (2,). The
     colour term compares hue directions, weighted by how saturated the pixel is:
     ``|f_I| ||f_I / |f_I| - f_T / |f_T| ||^2``, so a brick in shade or in a highlight (less
     saturated, same hue) matches its colour, and a grey pixel says little either way."""
-    observed = view.depth[rows, columns]
     colour = view.feature[rows, columns]
     strength = np.linalg.norm(colour, axis=-1)
-    hue = _unit(colour)
-    scale = weights.depth_scale_m
-    template = np.minimum(((observed - depth) / scale) ** 2, weights.depth_clip) + \
-        weights.colour_weight * strength * ((hue - _unit(feature)) ** 2).sum(axis=-1)
-    table = np.minimum(((observed - view.table_depth[rows, columns]) / scale) ** 2, weights.depth_clip) + \
-        weights.colour_weight * strength * ((hue - _unit(view.table_feature)) ** 2).sum(axis=-1)
-    return np.where(view.valid[rows, columns], template - table, weights.unseen_cost)
+    depth_term = np.minimum(((view.depth[rows, columns] - depth) / weights.depth_scale_m) ** 2, weights.depth_clip)
+    return depth_term + weights.colour_weight * strength * ((_unit(colour) - _unit(feature)) ** 2).sum(axis=-1)
+
+
+def table_errors(view: FrameView, rows: NDArray[np.intp], columns: NDArray[np.intp],
+                 weights: ResidualWeights) -> Array:
+    """(N,) ``e(I_p, B_p)``: the error of the table's depth and colour at the pixels."""
+    return _errors_against(view, rows, columns, view.table_depth[rows, columns], view.table_feature, weights)
+
+
+def pixel_errors(view: FrameView, rows: NDArray[np.intp], columns: NDArray[np.intp], depth: Array, feature: Array,
+                 weights: ResidualWeights) -> Array:
+    """(N,) ``e(I_p, T_p) - e(I_p, B_p)`` at seen pixels, ``kappa`` at unseen ones, for template
+    ``depth`` (N,) and ``feature`` (N, 2) at pixels (``rows``, ``columns``) of the view."""
+    template = _errors_against(view, rows, columns, depth, feature, weights)
+    return np.where(view.valid[rows, columns], template - table_errors(view, rows, columns, weights),
+                    weights.unseen_cost)
+
+
+def ideal_score(view: FrameView, template: ComponentTemplate, T_table_base: Array, weights: ResidualWeights,
+                spacing_m: float = SearchSettings.spacing_m) -> float:
+    """The score the template would have at ``T_table_base`` if every seen pixel of its footprint
+    matched it exactly: ``sum e(I_p, B_p) - kappa (unseen pixels)``, full-resolution pixels."""
+    shape = footprint(view, template, T_table_base, spacing_m)
+    seen = view.valid[shape.rows, shape.columns]
+    gain = table_errors(view, shape.rows[seen], shape.columns[seen], weights).sum()
+    return float(view.camera.scale ** 2 * (gain - weights.unseen_cost * ((~seen).sum() + shape.outside)))
 
 
 def footprint(view: FrameView, template: ComponentTemplate, T_table_base: Array, spacing_m: float) -> Splatted:
@@ -224,7 +243,7 @@ def _compass(search: _Search, start: Array, free: Sequence[int], steps: Array, t
              budget: int) -> tuple[Array, float]:
     """Compass search over the ``free`` parameters from ``start``: try +-step on each, move to the
     first improvement, halve every step when none improves, stop when the linear step is below
-    ``tolerance`` or after ``budget`` evaluations. Height stays >= 0 (nothing sinks into the table)."""
+    ``tolerance`` or after ``budget`` evaluations. The base's height stays >= 0."""
     best, (cost, _) = np.array(start, dtype=np.float64), search.cost(start)
     steps = np.array(steps, dtype=np.float64)
     limit = search.evaluations + budget

@@ -9,8 +9,12 @@ anywhere, so the template asserts nothing about them). Components recur across s
    patches suggest, and its registration at the previous keyframe: the warm start), without
    refinement. A component whose colours the frame does not show has no patch start and takes
    the floor (out of view) unless its warm start does better.
-2. **Refinement** of the ``refine_top`` components that screened best, from their screened pose
-   and their warm start.
+2. **Refinement** of every component that screened well: a positive score of at least
+   ``refine_share`` of its ideal score there (what it would score if every seen pixel of its
+   footprint matched, :func:`~.registration.ideal_score`), from its screened pose and its warm
+   start. The rule looks at each component alone: ranking the components against each other
+   would let the states of the video under test (every state of the labels is a candidate)
+   decide which of the others get refined, and so leak its labels into its own scores.
 
 Every score is the cost of one pose at the fine scale, so screened and refined scores are
 comparable; refinement only raises a score. The basket and anything else that stays put is
@@ -23,7 +27,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,7 +37,8 @@ from factorasm.data.format.manifest import RGBDSettings
 from factorasm.factors.image.anchors import colour_patches
 from factorasm.factors.image.bricks import ImageGeometryError, brick_shapes
 from factorasm.factors.image.camera import ImageCamera
-from factorasm.factors.image.registration import Registration, ResidualWeights, SearchSettings, floor_cost, register
+from factorasm.factors.image.registration import (Registration, ResidualWeights, SearchSettings, floor_cost,
+                                                  ideal_score, register)
 from factorasm.factors.image.skin import colour_hue
 from factorasm.factors.image.templates import ComponentKey, ComponentTemplate, component_key, component_template
 from factorasm.factors.image.views import colour_feature, prepare_view, static_mask
@@ -43,23 +48,23 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ImageScoreSettings:
-    """The residual ``weights``, the ``search``, how many components are refined per keyframe
-    (``refine_top``), and the static mask's ``static_share`` and ``static_stride``."""
+    """The residual ``weights``, the ``search``, which components are refined (``refine_share``,
+    module docstring; above 1: none), and the static mask's ``static_share`` and ``static_stride``."""
 
     weights: ResidualWeights = field(default_factory=ResidualWeights)
     search: SearchSettings = field(default_factory=SearchSettings)
-    refine_top: int = 6
+    refine_share: float = 0.7
     static_share: float = 0.9
     static_stride: int = 2
 
     def __post_init__(self) -> None:
-        for name in ("refine_top", "static_stride"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if name == "refine_top" else 1):
-                raise ImageGeometryError(f"image score setting {name} must be a whole number "
-                                         f">= {0 if name == 'refine_top' else 1}, got {value!r}")
+        if isinstance(self.static_stride, bool) or not isinstance(self.static_stride, int) or self.static_stride < 1:
+            raise ImageGeometryError(f"image score setting static_stride must be a whole number >= 1, got "
+                                     f"{self.static_stride!r}")
         if not 0 < self.static_share <= 1:
             raise ImageGeometryError(f"static_share must lie in (0, 1], got {self.static_share!r}")
+        if not (np.isfinite(self.refine_share) and self.refine_share >= 0):
+            raise ImageGeometryError(f"refine_share must be finite and >= 0, got {self.refine_share!r}")
 
 
 @dataclass(frozen=True)
@@ -112,7 +117,7 @@ class ImageScorer:
         features = part_features(model)
         self.palette, self.part_palette = palette_of(model)
         self.brick_hues = sorted({colour_hue(c) for c in model.part_colors.values()})
-        shapes = brick_shapes(model)
+        shapes = self.shapes = brick_shapes(model)
         keys: dict[ComponentKey, int] = {}
         self.templates: list[ComponentTemplate] = []
         self.state_components: list[list[int]] = []
@@ -121,7 +126,7 @@ class ImageScorer:
             for component in state.components:
                 if len(component) < 2:
                     continue
-                key = component_key(state, component)
+                key = component_key(state, component, shapes)
                 if key not in keys:
                     keys[key] = len(self.templates)
                     self.templates.append(component_template(state, component, shapes, features))
@@ -172,12 +177,14 @@ class ImageScorer:
                 warm = [] if previous[c] is None or previous[c].floor else [previous[c].params]
                 found.append(register(coarse, fine, template, self.part_colours[c], patches, settings.weights, search,
                                       warm, refine=False, floor=floors[c]))
-            for c in np.argsort([-r.score for r in found], kind="stable")[:settings.refine_top]:
-                warm = [found[c].params] + ([] if previous[c] is None or previous[c].floor else [previous[c].params])
+            for c, screened in enumerate(found):
+                if screened.floor or screened.score <= 0 or screened.score < settings.refine_share * ideal_score(
+                        fine, self.templates[c], screened.T_table_base, settings.weights, search.spacing_m):
+                    continue
+                warm = [screened.params] + ([] if previous[c] is None or previous[c].floor else [previous[c].params])
                 better = register(coarse, fine, self.templates[c], self.part_colours[c], (), settings.weights, search,
                                   warm, refine=True, floor=floors[c])
-                if better.score >= found[c].score:
-                    found[c] = better
+                found[c] = better if better.score >= screened.score else replace(screened, refined=True)
             for c, registration in enumerate(found):
                 params[k, c], scores[k, c] = registration.params, registration.score
                 refined[k, c], floor[k, c] = registration.refined, registration.floor

@@ -7,8 +7,8 @@ those of the first part. Resting on the table, the base frame lies on the table 
 component's pose there is 3-DoF (x, y, yaw); in a hand, 6-DoF.
 
 Components recur across states (the same two bricks joined the same way are one component in
-every state that holds them): :attr:`ComponentTemplate.key` names a component by its parts and
-joints, and equal keys are registered once per frame.
+every state that holds them): :attr:`ComponentTemplate.key` (:func:`component_key`) names a
+component by its parts and their relative poses, and equal keys are registered once per frame.
 
 ``samples`` are points on the component's top surface, seen straight down on a square lattice of
 ``spacing`` (the exact ray caster, once per template): where each brick shows from above, which
@@ -24,13 +24,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.assembly import AssemblyState, Joint
+from factorasm.assembly import AssemblyState
 from factorasm.factors.image.bricks import BrickShape, ImageGeometryError
 from factorasm.factors.image.raycast import cast_rays
 from factorasm.factors.image.splats import SurfaceSamples, surface_samples
 
 Array = NDArray[np.float64]
-ComponentKey = tuple[tuple[str, ...], frozenset[Joint]]
+ComponentKey = tuple[tuple[str, ...], tuple]
 
 
 @dataclass(frozen=True)
@@ -66,10 +66,34 @@ class ComponentTemplate:
         return [(shape, T_camera_base @ pose) for shape, pose in zip(self.shapes, self.T_base_part)]
 
 
-def component_key(state: AssemblyState, component: tuple[str, ...]) -> ComponentKey:
-    """The parts and the joints among them: equal for the same rigid component in any state."""
-    inside = set(component)
-    return tuple(component), frozenset(j for j in state.joints if j.part_a in inside and j.part_b in inside)
+def component_key(state: AssemblyState, component: tuple[str, ...], shapes: Mapping[str, BrickShape]) -> ComponentKey:
+    """The component as the image sees it: its parts and each one's pose in the first part's
+    frame, up to each brick's own turns (a 2x4's half turn, a 2x2's quarter turns: the same
+    brick either way), rounded to 0.1 mm and 0.1 degree; the first part's turns are taken out
+    by keeping the least of its turned frames' keys. Equal for the same rigid component in any
+    state, whichever studs its labels name; bricks of one shape but another colour differ."""
+    model = state.model
+    poses = state.component_poses(component[0])
+
+    def turn(shape: BrickShape) -> float:
+        return 90.0 if np.isclose(shape.half_x, shape.half_y) else 180.0
+
+    root_turn = turn(shapes[model.type_of(component[0]).name])
+    best: tuple | None = None
+    for k in range(int(round(360.0 / root_turn))):
+        angle = np.radians(k * root_turn)
+        undo = np.eye(4)
+        undo[:2, :2] = [[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]]  # Rz(-angle)
+        entries = []
+        for part in component:
+            relative = undo @ poses[part]
+            own = turn(shapes[model.type_of(part).name])
+            yaw = np.degrees(np.arctan2(relative[1, 0], relative[0, 0]))
+            entries.append((part, *(int(round(v * 1e4)) for v in relative[:3, 3]),
+                            int(round(yaw * 10)) % int(round(own * 10))))
+        key = tuple(sorted(entries))
+        best = key if best is None or key < best else best
+    return tuple(sorted(component)), best
 
 
 def component_template(state: AssemblyState, component: tuple[str, ...], shapes: Mapping[str, BrickShape],
@@ -98,7 +122,7 @@ def component_template(state: AssemblyState, component: tuple[str, ...], shapes:
     plan = corners[:, :2] - centre
     radius = float(np.linalg.norm(plan, axis=1).max())
     samples, sample_part = _top_samples(brick_shapes, T_base_part, radius, spacing)
-    return ComponentTemplate(component_key(state, component), parts, brick_shapes,
+    return ComponentTemplate(component_key(state, component, shapes), parts, brick_shapes,
                              np.array([features[p] for p in parts], dtype=np.float64), T_base_part, radius, samples,
                              sample_part)
 
@@ -115,3 +139,9 @@ def _top_samples(shapes: tuple[BrickShape, ...], T_base_part: Array, radius: flo
     seen = hits.brick >= 0
     points = origins[seen] - hits.distance[seen, None] * np.array([0.0, 0.0, 1.0])
     return points, hits.brick[seen]
+
+
+def state_key(state: AssemblyState, shapes: Mapping[str, BrickShape]) -> frozenset[ComponentKey]:
+    """A state as the image sees it: the :func:`component_key` of each component of two or more
+    parts (loose bricks are not rendered)."""
+    return frozenset(component_key(state, c, shapes) for c in state.components if len(c) > 1)
