@@ -7,8 +7,9 @@ the basket, beyond the image). The paper ignores such pixels (``kappa = 0``); th
 the frame does not show can hide under a hand or outside the image for free, and ties the true
 state. For each ``kappa`` of a grid this scores the keyframes of ``--videos`` of the seed-2
 twin for every candidate state of its keyframed videos and prints how often the true state (as
-the image sees it: :func:`~factorasm.factors.image.templates.state_key`) scores best, and is among
-the best three.
+the image sees it: :func:`~factorasm.factors.image.templates.state_key`) scores best, with ties
+broken at random (a keyframe where the truth ties with ``n`` others counts ``1 / (n + 1)``:
+ties are what ``kappa = 0`` makes), and how often no more than two others score above it.
 
     python benchmarks/calibrate_image_unseen.py --data BLOCKS2 [--kappas 0,0.25,1,3] [--out FILE.json]
 """
@@ -33,9 +34,9 @@ VIDEOS = "v003,v005,v009,v010,v011,v015,v020"
 """Seven short keyframed videos of the seed-2 twin (81 keyframes)."""
 
 
-def true_state_ranks(data: str | Path, videos: list[str], kappa: float) -> list[int]:
+def true_state_ranks(data: str | Path, videos: list[str], kappa: float) -> list[tuple[int, int]]:
     """Per keyframe of ``videos``, how many candidate states the image tells apart from the true
-    one score above it."""
+    one score above it, and how many tie with it."""
     dataset = load_dataset(data)
     keyframed, sequences, states = keyframed_vocabulary(dataset)
     settings = replace(ImageScoreSettings(), weights=ResidualWeights(unseen_cost=kappa))
@@ -49,7 +50,8 @@ def true_state_ranks(data: str | Path, videos: list[str], kappa: float) -> list[
         for k, state in enumerate(sequences[name]):
             true = keys[index[state]]
             apart = np.array([key != true for key in keys])
-            ranks.append(int((scores[k][apart] > scores[k, index[state]]).sum()))
+            others, own = scores[k][apart], scores[k, index[state]]
+            ranks.append((int((others > own).sum()), int((others == own).sum())))
     return ranks
 
 
@@ -63,7 +65,9 @@ def main() -> None:
     rows = []
     for kappa in (float(k) for k in args.kappas.split(",")):
         ranks = np.array(true_state_ranks(args.data, args.videos.split(","), kappa))
-        rows.append({"kappa": kappa, "true_best": float(np.mean(ranks == 0)), "true_in_top3": float(np.mean(ranks < 3)),
+        above, tied = ranks[:, 0], ranks[:, 1]
+        rows.append({"kappa": kappa, "true_best": float(np.mean(np.where(above == 0, 1 / (tied + 1), 0.0))),
+                     "true_in_top3": float(np.mean(above < 3)), "tied_keyframes": int((tied > 0).sum()),
                      "keyframes": len(ranks)})
         print(json.dumps(rows[-1]), flush=True)
     if args.out is not None:
