@@ -33,7 +33,7 @@ from factorasm.factors.image.anchors import colour_patches
 from factorasm.factors.image.registration import register
 from factorasm.factors.image.scenes import ImageScorer
 from factorasm.factors.image.templates import component_key
-from factorasm.factors.image.views import prepare_view, static_mask
+from factorasm.factors.image.views import prepare_view
 from factorasm.factors.image.splats import splat
 
 
@@ -59,12 +59,10 @@ def bench_image(seed: int = 0, data: str | Path | None = None, repeats: int = 3,
     template, colours = scorer.templates[c], scorer.part_colours[c]
     stamps = np.asarray(video.rgbd.timestamps)
     frame = int(np.argmin(np.abs(stamps - video.keyframes[k].timestamp)))
-    depths = [video.rgbd.depth_m(i) for i in range(0, len(video.rgbd.frames), 2)]
-    static = static_mask(scorer.coarse, depths)
-    fine_static = np.kron(static, np.ones((2, 2), dtype=bool)).astype(bool)
+    static = scorer.static_masks(video)
     rgb, depth = video.rgbd.rgb(frame), video.rgbd.depth_m(frame)
-    coarse = prepare_view(scorer.coarse, rgb, depth, scorer.brick_hues, static)
-    fine = prepare_view(scorer.fine, rgb, depth, scorer.brick_hues, fine_static)
+    coarse = prepare_view(scorer.coarse, rgb, depth, scorer.brick_hues, static[scorer.coarse.scale])
+    fine = prepare_view(scorer.fine, rgb, depth, scorer.brick_hues, static[scorer.fine.scale])
     patches = colour_patches(coarse, scorer.palette)
     found = register(coarse, fine, template, colours, patches)
     pose = fine.T_camera_table @ found.T_table_base

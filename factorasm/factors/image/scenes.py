@@ -134,21 +134,24 @@ class ImageScorer:
             self.state_components.append(mine)
         self.part_colours = [np.array([self.part_palette[p] for p in t.parts]) for t in self.templates]
 
+    def static_masks(self, video) -> dict[int, NDArray[np.bool_]]:  # noqa: ANN001 - a dataset Video
+        """The video's static mask (:func:`~.views.static_mask` on every ``static_stride``-th
+        stored frame) at the coarse scale and, repeated, at the fine one; by scale."""
+        stored = range(0, len(video.rgbd.frames), self.settings.static_stride)
+        try:
+            coarse = static_mask(self.coarse, [video.rgbd.depth_m(i) for i in stored], self.settings.static_share)
+        except ImageGeometryError as error:
+            raise ImageGeometryError(f"video {video.name!r}: {error}") from None
+        factor = self.coarse.scale // self.fine.scale
+        return {self.coarse.scale: coarse, self.fine.scale: np.kron(coarse, np.ones((factor, factor), dtype=bool))}
+
     def score_video(self, video) -> VideoImageScores:  # noqa: ANN001 - a dataset Video
         """Every keyframe of ``video`` (a :class:`~factorasm.data.format.dataset.Video` with RGB-D
         frames and keyframes) scored for every candidate state."""
         if video.rgbd is None or not video.keyframes:
             raise ImageGeometryError(f"video {video.name!r} has no RGB-D frames or no keyframes to score")
         settings, search = self.settings, self.settings.search
-        stored = range(0, len(video.rgbd.frames), settings.static_stride)
-        depths = [video.rgbd.depth_m(i) for i in stored]
-        try:
-            coarse_static = static_mask(self.coarse, depths, settings.static_share)
-        except ImageGeometryError as error:
-            raise ImageGeometryError(f"video {video.name!r}: {error}") from None
-        factor = search.coarse_scale // search.fine_scale
-        static = {self.coarse.scale: coarse_static,
-                  self.fine.scale: np.kron(coarse_static, np.ones((factor, factor), dtype=bool)).astype(bool)}
+        static = self.static_masks(video)
         stamps = np.asarray(video.rgbd.timestamps, dtype=np.float64)
         count, components = len(video.keyframes), len(self.templates)
         params = np.zeros((count, components, 6))
@@ -174,14 +177,14 @@ class ImageScorer:
                 floors = [floor_cost(fine, template, settings.weights, search.spacing_m) for template in self.templates]
             found = []
             for c, template in enumerate(self.templates):
-                warm = [] if previous[c] is None or previous[c].floor else [previous[c].params]
+                warm = _warm(previous[c])
                 found.append(register(coarse, fine, template, self.part_colours[c], patches, settings.weights, search,
                                       warm, refine=False, floor=floors[c]))
             for c, screened in enumerate(found):
                 if screened.floor or screened.score <= 0 or screened.score < settings.refine_share * ideal_score(
                         fine, self.templates[c], screened.T_table_base, settings.weights, search.spacing_m):
                     continue
-                warm = [screened.params] + ([] if previous[c] is None or previous[c].floor else [previous[c].params])
+                warm = [screened.params, *_warm(previous[c])]
                 better = register(coarse, fine, self.templates[c], self.part_colours[c], (), settings.weights, search,
                                   warm, refine=True, floor=floors[c])
                 found[c] = better if better.score >= screened.score else replace(screened, refined=True)
@@ -194,3 +197,8 @@ class ImageScorer:
         segments = np.array([keyframe.segment for keyframe in video.keyframes], dtype=np.int64)
         return VideoImageScores(segments, frames, state_scores.reshape(count, len(self.states)), params, scores,
                                 refined, floor, tables, seconds)
+
+
+def _warm(previous: Registration | None) -> list[Array]:
+    """The warm start a component's registration at the previous keyframe gives (none after a floor)."""
+    return [] if previous is None or previous.floor else [previous.params]

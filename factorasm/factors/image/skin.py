@@ -87,6 +87,11 @@ def skin_mask(rgb: NDArray[np.uint8], grow: int = 1, brick_hues: Sequence[float]
         low, high = skin_band(brick_hues, hue_margin_deg)
         hue = hue_saturation(rgb)[0]
         mask &= (((hue - low) % 360.0) <= high - low)
-    if grow:
-        mask = cv2.dilate(mask.astype(np.uint8), np.ones((2 * grow + 1, 2 * grow + 1), np.uint8)).astype(bool)
-    return mask
+    return grown(mask, grow)
+
+
+def grown(mask: NDArray[np.bool_], pixels: int) -> NDArray[np.bool_]:
+    """``mask`` dilated by a square of side ``2 pixels + 1`` (itself for 0)."""
+    if pixels == 0:
+        return mask
+    return cv2.dilate(mask.astype(np.uint8), np.ones((2 * pixels + 1, 2 * pixels + 1), np.uint8)).astype(bool)

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from factorasm.factors.image.bricks import ImageGeometryError
 from factorasm.factors.image.camera import ImageCamera
-from factorasm.factors.image.skin import check_rgb, hue_saturation, skin_mask
+from factorasm.factors.image.skin import check_rgb, grown, hue_saturation, skin_mask
 from factorasm.factors.image.table import TablePlane, above_table, fit_table
 
 Array = NDArray[np.float64]
@@ -111,15 +111,7 @@ def static_mask(camera: ImageCamera, depths: Iterable[Array], share: float = 0.9
     mask = (counts >= share * frames).astype(np.uint8)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     filled = cv2.drawContours(np.zeros_like(mask), contours, -1, 1, thickness=cv2.FILLED)
-    if grow:
-        filled = cv2.dilate(filled, np.ones((2 * grow + 1, 2 * grow + 1), np.uint8))
-    return filled.astype(bool)
-
-
-def _grown(mask: Mask, pixels: int) -> Mask:
-    """``mask`` dilated by a square of side ``2 pixels + 1``."""
-    kernel = np.ones((2 * pixels + 1, 2 * pixels + 1), np.uint8)
-    return cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
+    return grown(filled.astype(bool), grow)
 
 
 def table_frame(table: TablePlane) -> Array:
@@ -166,7 +158,7 @@ def prepare_view(camera: ImageCamera, rgb: NDArray[np.uint8], depth: Array, bric
     except ImageGeometryError as error:
         raise ImageGeometryError(f"{where}: {error}") from None
     above = above_table(camera, depth, table)
-    hand = skin_mask(rgb, grow=1, brick_hues=brick_hues) & _grown(above, 1)
+    hand = skin_mask(rgb, grow=1, brick_hues=brick_hues) & grown(above, 1)
     valid = (depth > 0) & ~hand
     if static is not None:
         valid &= ~static
@@ -178,6 +170,6 @@ def prepare_view(camera: ImageCamera, rgb: NDArray[np.uint8], depth: Array, bric
     on_table = valid & (np.abs(depth - table_depth) < 0.003)
     table_feature = np.median(feature[on_table], axis=0) if on_table.any() else np.zeros(2)
     foreground = valid & above
-    near_hand = _grown(hand, max(1, hand_reach // camera.scale))
+    near_hand = grown(hand, max(1, hand_reach // camera.scale))
     return FrameView(camera, depth, feature, valid, foreground, near_hand, table, table_depth, table_feature,
                      table_frame(table))
