@@ -11,6 +11,10 @@ registered there first (the pose every timing renders at):
   no refinement) and refined (the whole search);
 - ``keyframe_s``: every candidate state of the dataset scored at one keyframe (the scorer's
   screening and refinement of every distinct component), over the first video's keyframes;
+- ``pose_graph_route_s``: the pose-graph route on the same video: detecting the bricks of one
+  keyframe (mean over the video's keyframes) and scoring every candidate state from the
+  video's detections with the ``pose_graph`` factor, per keyframe; ``route_ratio`` is the
+  template route's seconds per keyframe over the pose-graph route's (same video, same run);
 - with ``full``: the whole scoring run (every keyframe of every keyframed video, every candidate
   state) into a scratch folder on ``workers`` local processes, ``full_run_wall_s``.
 
@@ -28,12 +32,12 @@ import numpy as np
 from benchmarks.timing import interleaved, rounded
 from factorasm.data.format.dataset import load_dataset
 from factorasm.experiments.image_assembly import ImagePlan, keyframed_vocabulary, score_images
+from factorasm.experiments.pose_graph_route import route_factor
 from factorasm.factors.image import ImageCamera, render
-from factorasm.factors.image.anchors import colour_patches
+from factorasm.factors.image.detections import BlockDetector
 from factorasm.factors.image.registration import register
 from factorasm.factors.image.scenes import ImageScorer
 from factorasm.factors.image.templates import component_key
-from factorasm.factors.image.views import prepare_view
 from factorasm.factors.image.splats import splat
 
 
@@ -57,13 +61,8 @@ def bench_image(seed: int = 0, data: str | Path | None = None, repeats: int = 3,
     if c is None:
         raise ValueError(f"{data}: the benchmark's keyframe ({video.name}, segment {k}) shows no joined component")
     template, colours = scorer.templates[c], scorer.part_colours[c]
-    stamps = np.asarray(video.rgbd.timestamps)
-    frame = int(np.argmin(np.abs(stamps - video.keyframes[k].timestamp)))
-    static = scorer.static_masks(video)
-    rgb, depth = video.rgbd.rgb(frame), video.rgbd.depth_m(frame)
-    coarse = prepare_view(scorer.coarse, rgb, depth, scorer.brick_hues, static[scorer.coarse.scale])
-    fine = prepare_view(scorer.fine, rgb, depth, scorer.brick_hues, static[scorer.fine.scale])
-    patches = colour_patches(coarse, scorer.palette)
+    view = scorer.reader.keyframe(video, k, scorer.reader.static_masks(video))
+    coarse, fine, patches = view.coarse, view.fine, view.patches
     found = register(coarse, fine, template, colours, patches)
     pose = fine.T_camera_table @ found.T_table_base
     spacing = scorer.settings.search.spacing_m
@@ -81,6 +80,12 @@ def bench_image(seed: int = 0, data: str | Path | None = None, repeats: int = 3,
     started = time.perf_counter()
     scored = scorer.score_video(video)
     video_s = time.perf_counter() - started
+    detector = BlockDetector(dataset.model, dataset.rgbd)
+    detections = detector.detect_video(video)
+    started = time.perf_counter()
+    route_factor(dataset.model).linear_terms(detections.observations(detector.parts), states)
+    pose_graph_s = (time.perf_counter() - started) / len(video.keyframes)
+    detect_s = float(detections.seconds.mean())
     result: dict[str, object] = {
         "data": str(data), "video": video.name, "keyframe": k, "component": list(component),
         "candidate_states": len(states), "distinct_components": len(scorer.templates),
@@ -92,6 +97,9 @@ def bench_image(seed: int = 0, data: str | Path | None = None, repeats: int = 3,
         "keyframe_s": {"mean": rounded(float(scored.seconds.mean())), "max": rounded(float(scored.seconds.max())),
                        "keyframes": len(scored.seconds), "video_s": rounded(video_s)},
         "keyframes_in_dataset": int(sum(len(v.keyframes) for v in videos)),
+        "pose_graph_route_s": {"detect_per_keyframe": rounded(detect_s), "score_per_keyframe": rounded(pose_graph_s),
+                               "bricks_found_per_keyframe": rounded(float(detections.observed.sum(axis=1).mean()))},
+        "route_ratio": rounded(float(scored.seconds.mean()) / (detect_s + pose_graph_s)),
     }
     if full:
         from factorasm.executors import Executor, make_executor

@@ -219,3 +219,28 @@ def test_the_readme_kappa_table_is_the_recorded_seed_2_grid():
     recorded = json.loads((IMAGE_RECORDS / "calibration_seed2" / "kappa.json").read_text())
     assert rows == [[f"{r['kappa']:g}" + (" (the default)" if r["kappa"] == 1 else ""),
                      f"{100 * r['true_best']:.1f}%", f"{100 * r['true_in_top3']:.1f}%"] for r in recorded]
+
+
+def _route_cells(figures: dict) -> list[str]:
+    """A route's row of the README's route table, as the README writes it."""
+    hands = figures["by_hands"]
+    mm, deg = figures["pose_error_mm"], figures["pose_error_deg"]
+    return [figures["video_only_edit"].replace("+/-", " ± "), f"{100 * figures['true_state_best']:.1f}%",
+            f"{100 * figures['true_state_best_shared']:.1f}%", f"{100 * figures['stud_offset_precision']:.1f}%",
+            f"{100 * hands['hands']['true_state_best_shared']:.1f}% / {100 * hands['clear']['true_state_best_shared']:.1f}%",
+            f"{mm['median']:.2f} mm / {deg['median']:.2f}°", f"{mm['p90']:.2f} mm / {deg['p90']:.2f}°"]
+
+
+def test_the_readme_route_table_is_the_recorded_comparison():
+    """The routes' table (header 'route'): each row is seedN/routes.json of the image records."""
+    found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0][0] == "route"]
+    assert len(found) == 1
+    header, *rows = found[0]
+    assert header[1:] == ["VIDEO-only edit", "true state best", "ties shared", "truth above its stud-offset rivals",
+                          "ties shared, hands over / clear", "pose error, median", "pose error, 90th percentile"]
+    expected = []
+    for seed in (0, 1):
+        table = json.loads((IMAGE_RECORDS / f"seed{seed}" / "routes.json").read_text())
+        for route, name in (("template_registration", "template registration"), ("pose_graph", "pose graph")):
+            expected.append([f"{name}, seed {seed}", *_route_cells(table[route])])
+    assert rows == expected

@@ -8,22 +8,16 @@ one task on an executor (this process, local processes, Dask): :class:`~factoras
 scores its keyframes and the parent writes ``image_scores/VIDEO.npz`` as each finishes; a failed
 video is reported after the others, and ``resume`` keeps what is written.
 
-**Rows** (:func:`image_rows`), the paper's protocol (Sec. V-B, "Experimental Setup"): leave one
-video out, ground-truth segments and keyframes, no sequence model. A test video's vocabulary is
-every state the *other* keyframed videos pass through; each segment's keyframe predicts the
-vocabulary state of highest image score, and the edit score compares the predicted and true
-state sequences. States are compared as the image sees them
-(:func:`~factorasm.factors.image.templates.state_key`): the same bricks, by colour, in the same
-relative poses, whichever studs the labels name (a 2x4 turned half round is the same brick);
-such states render alike and count as one. The model's own symmetries are wider (they swap
-bricks of one shape, whatever their colour), so they are not used here. Beside the edit score the rows give how often the true state
-scores best (keyframes whose true state is in the vocabulary) and, from the simulation's truth
+**Rows** (:func:`image_rows`): the paper's protocol and the selection figures of
+:mod:`.state_selection` (leave one video out, ground-truth segments and keyframes, no sequence
+model; states compared as the image sees them). Beside them, from the simulation's truth
 (``DATA/truth/VIDEO.npz``, read only here), each true component's registration error: for every
 part that shows (at least ``min_visible`` pixels at half resolution when the true poses are
 rendered), the distance between its body centres (millimetres) and the angle between its
 rotations modulo its own symmetry (degrees), over all of them and over those whose component
 was refined at that keyframe (the others kept their best start). Parts hidden under others are
 left out, since nothing in the frame places them (a 2x2 under a 2x4 can sit at either end).
+The pose-graph route's run and rows are :mod:`.pose_graph_route`'s.
 """
 
 from __future__ import annotations
@@ -31,7 +25,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -40,19 +34,18 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from factorasm.assembly import AssemblyState
+from factorasm.assembly import AssemblyModel, AssemblyState
 from factorasm.data.format.dataset import Dataset, load_dataset
 from factorasm.errors import FactorasmError
-from factorasm.evaluation.scores import edit_score
-from factorasm.evaluation.summaries import format_mean_std
 from factorasm.executors import Executor
 from factorasm.experiments.run_folders import record_run_config
+from factorasm.experiments.state_selection import hidden_by_hands, selection_figures
 from factorasm.factors.image import ImageCamera, render
 from factorasm.factors.image.registration import ResidualWeights, SearchSettings, base_pose
 from factorasm.factors.image.scenes import ImageScorer, ImageScoreSettings, VideoImageScores
 from factorasm.factors.image.templates import component_key, state_key
 from factorasm.factors.imu.connections import labelled_intervals
-from factorasm.files import atomic_write, csv_text
+from factorasm.files import atomic_write, csv_text, library_versions
 
 PAPER_VIDEO_ONLY_EDIT = "43.5+/-23.0"
 
@@ -69,13 +62,15 @@ class ImagePlan:
     settings: ImageScoreSettings = field(default_factory=ImageScoreSettings)
 
     def config(self) -> dict[str, object]:
-        return {"data": str(Path(self.data).resolve()), "settings": asdict(self.settings)}
+        return {"data": str(Path(self.data).resolve()), "settings": asdict(self.settings),
+                "versions": library_versions()}
 
 
 def settings_from_config(recorded: dict) -> ImageScoreSettings:
     """The :class:`ImageScoreSettings` a run's ``config.json`` recorded."""
     rest = {k: v for k, v in recorded.items() if k not in ("weights", "search")}
-    return ImageScoreSettings(ResidualWeights(**recorded["weights"]), SearchSettings(**recorded["search"]), **rest)
+    search = {k: tuple(v) if isinstance(v, list) else v for k, v in recorded["search"].items()}  # JSON lists
+    return ImageScoreSettings(ResidualWeights(**recorded["weights"]), SearchSettings(**search), **rest)
 
 
 def keyframed_vocabulary(dataset: Dataset) -> tuple[list, dict[str, list[AssemblyState]], list[AssemblyState]]:
@@ -108,53 +103,60 @@ def score_video_task(data: str, name: str, settings: ImageScoreSettings) -> Vide
     return scorer.score_video(videos[name])
 
 
-def _write_scores(path: Path, scores: VideoImageScores) -> None:
-    """``scores`` as an npz beside ``path`` renamed into place."""
+def write_arrays(path: Path, arrays: dict[str, object]) -> None:
+    """``arrays`` as an npz written beside ``path`` and renamed into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
     os.close(handle)
     try:
-        np.savez(temporary, **asdict(scores))
+        np.savez(temporary, **arrays)
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
 
 
-def score_images(plan: ImagePlan, out: str | Path, executor: Executor | None = None, resume: bool = False,
-                 progress=lambda message: None) -> Path:  # noqa: ANN001 - a message callback
-    """Score every keyframed video of ``plan.data`` into ``out/image_scores/`` (module docstring);
-    returns that folder."""
-    out = Path(out)
-    dataset = load_dataset(plan.data)
+def run_per_video(data: str, run: Path, folder: str, config: Callable[[AssemblyModel], dict[str, object]], what: str,
+                  task, extra: object, executor: Executor, resume: bool,  # noqa: ANN001 - a task function
+                  progress=lambda message: None) -> Path:  # noqa: ANN001 - a message callback
+    """Run ``task(data, name, extra)`` for every keyframed video of ``data`` not yet in
+    ``run/folder/`` on ``executor``, writing each result's arrays to ``run/folder/NAME.npz`` as it
+    finishes, and return that folder. ``run/config.json`` records ``config(model)`` and the
+    candidate states (another configuration is refused, ``resume`` keeps what is written). The
+    videos that failed are reported after the others as one :class:`ImageRunError`."""
+    dataset = load_dataset(data)
     if dataset.rgbd is None:
-        raise ImageRunError(f"{plan.data}: the manifest declares no RGB-D camera; the image factor needs frames")
+        raise ImageRunError(f"{data}: the manifest declares no RGB-D camera; the image factor needs frames")
     videos, _, states = keyframed_vocabulary(dataset)
-    config = plan.config()
-    config["states"] = [str(s) for s in states]
-    record_run_config(out, config, resume, ImageRunError, "an image scoring run")
-    folder = out / "image_scores"
-    pending = [v.name for v in videos if not (folder / f"{v.name}.npz").is_file()]
+    record_run_config(run, {**config(dataset.model), "states": [str(s) for s in states]}, resume, ImageRunError, what)
+    target = run / folder
+    pending = [v.name for v in videos if not (target / f"{v.name}.npz").is_file()]
     if len(pending) < len(videos):
         progress(f"{len(videos) - len(pending)} of {len(videos)} videos kept from the earlier run")
-    executor = executor or Executor()
-    tasks = [(str(plan.data), name, plan.settings) for name in pending]
     failures = []
-    for index, result in tqdm(executor.run(score_video_task, tasks), total=len(tasks), desc="scoring videos",
-                              unit="video"):
+    for index, result in tqdm(executor.run(task, [(data, name, extra) for name in pending]), total=len(pending),
+                              desc=what, unit="video"):
         if isinstance(result, BaseException):
             failures.append((pending[index], result))
             progress(f"video {pending[index]} FAILED: {result!r}")
             continue
-        _write_scores(folder / f"{pending[index]}.npz", result)
+        write_arrays(target / f"{pending[index]}.npz", result if isinstance(result, dict) else asdict(result))
     if failures:
         name, error = failures[0]
-        raise ImageRunError(f"{out}: {len(failures)} video(s) failed, first {name}: {error!r}; the finished videos "
-                            f"are kept (--resume scores the rest)") from error
-    return folder
+        raise ImageRunError(f"{run}: {len(failures)} video(s) failed, first {name}: {error!r}; the finished videos "
+                            f"are kept (--resume runs the rest)") from error
+    return target
 
 
-def _rotation_error_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], symmetric_turn: float) -> float:
+def score_images(plan: ImagePlan, out: str | Path, executor: Executor | None = None, resume: bool = False,
+                 progress=lambda message: None) -> Path:  # noqa: ANN001 - a message callback
+    """Score every keyframed video of ``plan.data`` into ``out/image_scores/`` (module docstring);
+    returns that folder."""
+    return run_per_video(str(plan.data), Path(out), "image_scores", lambda model: plan.config(), "an image scoring run",
+                         score_video_task, plan.settings, executor or Executor(), resume, progress)
+
+
+def rotation_error_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], symmetric_turn: float) -> float:
     """Degrees between two rotations, the least over the truth turned about its own z by every
     multiple of ``symmetric_turn`` degrees (the same brick either way)."""
     angles = []
@@ -166,59 +168,73 @@ def _rotation_error_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64
     return float(min(angles))
 
 
-def image_rows(data: str | Path, out: str | Path, min_visible: int = 10) -> dict[str, object]:
-    """The VIDEO-only row, the true-state-best rate and the pose errors (module docstring) from a
-    :func:`score_images` run ``out``; writes ``out/summary.json`` and ``out/registration.csv``."""
-    out = Path(out)
+@dataclass(frozen=True)
+class StoredRun:
+    """A finished run read back: its ``dataset``, keyframed ``videos``, true ``sequences``,
+    candidate ``states``, ``config`` and each video's stored ``arrays`` by name."""
+
+    dataset: Dataset
+    videos: list
+    sequences: dict[str, list[AssemblyState]]
+    states: list[AssemblyState]
+    config: dict
+    arrays: dict[str, dict[str, NDArray]]
+
+
+def read_run(data: str | Path, run: Path, folder: str, what: str) -> StoredRun:
+    """The run in ``run`` (its ``config.json`` and ``folder/VIDEO.npz`` of ``what``) on dataset
+    ``data``; an :class:`ImageRunError` where it cannot give leave-one-out rows."""
     dataset = load_dataset(data)
     videos, sequences, states = keyframed_vocabulary(dataset)
     if len(videos) < 2:
         raise ImageRunError(f"{data}: leaving one video out needs at least two keyframed videos, found {len(videos)}")
-    config = json.loads((out / "config.json").read_text())
+    config = json.loads((run / "config.json").read_text())
     if config.get("states") != [str(s) for s in states]:
-        raise ImageRunError(f"{out}: its candidate states are not those of {data}'s labels; score this dataset again")
-    settings = settings_from_config(config["settings"])
-    scorer = ImageScorer(dataset.model, dataset.rgbd, states, settings)
+        raise ImageRunError(f"{run}: its candidate states are not those of {data}'s labels; run it again")
+    arrays = {}
+    for video in videos:
+        path = run / folder / f"{video.name}.npz"
+        if not path.is_file():
+            raise ImageRunError(f"{run}: no {what} for video '{video.name}' ({path.name}); run it first")
+        with np.load(path) as stored:
+            arrays[video.name] = {key: stored[key] for key in stored.files}
+    return StoredRun(dataset, videos, sequences, states, config, arrays)
+
+
+def image_rows(data: str | Path, out: str | Path, min_visible: int = 10) -> dict[str, object]:
+    """The VIDEO-only row, the true-state-best rate and the pose errors (module docstring) from a
+    :func:`score_images` run ``out``; writes ``out/summary.json`` and ``out/registration.csv``."""
+    out = Path(out)
+    run = read_run(data, out, "image_scores", "image scores")
+    dataset, videos, sequences, states, stored = run.dataset, run.videos, run.sequences, run.states, run.arrays
+    scorer = ImageScorer(dataset.model, dataset.rgbd, states, settings_from_config(run.config["settings"]))
     keys = [state_key(state, scorer.shapes) for state in states]
-    first: dict[frozenset, int] = {}
-    canonical = np.array([first.setdefault(key, s) for s, key in enumerate(keys)], dtype=np.int64)
-    index = {state: s for s, state in enumerate(states)}
     names = list(dataset.model.part_names)
     half = ImageCamera.from_settings(dataset.rgbd, 2)
-    edits, best_hits, best_total, rows, floor_parts = [], 0, 0, [], 0
+    hidden = {v.name: hidden_by_hands(dataset.root / "truth" / f"{v.name}.npz",
+                                      [v.rgbd.frames[f] for f in stored[v.name]["frames"]]) for v in videos}
+    figures = selection_figures([v.name for v in videos], sequences, states, keys,
+                                lambda name, training: stored[name]["scores"], hidden)
+    rows, floor_parts = [], 0
     for video in videos:
-        path = out / "image_scores" / f"{video.name}.npz"
-        if not path.is_file():
-            raise ImageRunError(f"{out}: no image scores for video '{video.name}' ({path.name}); run the scoring first")
-        with np.load(path) as stored:
-            scores, params, frames = stored["scores"], stored["params"], stored["frames"]
-            refined, floored, tables = stored["refined"], stored["floor"], stored["T_camera_table"]
-        others = {keys[index[s]] for v in videos if v.name != video.name for s in sequences[v.name]}
-        columns = np.array([s for s in range(len(states)) if keys[s] in others], dtype=np.intp)
-        truth = sequences[video.name]
-        predicted = [int(canonical[columns[np.argmax(scores[k, columns])]]) for k in range(len(truth))]
-        true_labels = [int(canonical[index[state]]) if keys[index[state]] in others else -1 - k
-                       for k, state in enumerate(truth)]
-        edits.append(edit_score(np.array(predicted), np.array(true_labels)))
-        best_total += sum(label >= 0 for label in true_labels)
-        best_hits += sum(p == t for p, t in zip(predicted, true_labels))
-        found, lost = _pose_errors(dataset, video, truth, scorer, params, refined, floored, frames, tables, names,
-                                   half, min_visible)
+        arrays = stored[video.name]
+        found, lost = _pose_errors(dataset, video, sequences[video.name], scorer, arrays["params"], arrays["refined"],
+                                   arrays["floor"], arrays["frames"], arrays["T_camera_table"], names, half,
+                                   min_visible)
         rows.extend(found)
         floor_parts += lost
     millimetres = np.array([r[6] for r in rows])
     degrees = np.array([r[7] for r in rows])
     refined = np.array([r[8] for r in rows], dtype=bool)
     summary = {
-        "videos": len(videos), "keyframes": int(sum(len(v.keyframes) for v in videos)), "states": len(states),
-        "components": len(scorer.templates),
-        "video_only_edit": format_mean_std(np.array(edits)), "video_only_edit_paper": PAPER_VIDEO_ONLY_EDIT,
-        "per_video_edit": edits, "true_state_best": best_hits / max(best_total, 1), "true_state_best_of": best_total,
-        "pose_error_mm": _quantiles(millimetres), "pose_error_deg": _quantiles(degrees),
+        **figures, "keyframes": int(sum(len(v.keyframes) for v in videos)), "states": len(states),
+        "components": len(scorer.templates), "video_only_edit_paper": PAPER_VIDEO_ONLY_EDIT,
+        "pose_error_mm": quantiles(millimetres), "pose_error_deg": quantiles(degrees),
         "visible_parts": len(rows), "visible_parts_out_of_view": floor_parts,
         "refined_share": float(refined.mean()) if len(rows) else 0.0,
-        "refined_pose_error_mm": _quantiles(millimetres[refined]),
-        "refined_pose_error_deg": _quantiles(degrees[refined]),
+        "refined_pose_error_mm": quantiles(millimetres[refined]),
+        "refined_pose_error_deg": quantiles(degrees[refined]),
+        "keyframe_s": quantiles(np.concatenate([stored[v.name]["seconds"] for v in videos])),
     }
     atomic_write(out / "summary.json", json.dumps(summary, indent=1))
     header = ["video", "segment", "frame", "component", "part", "visible_px", "error_mm", "error_deg", "refined"]
@@ -226,7 +242,7 @@ def image_rows(data: str | Path, out: str | Path, min_visible: int = 10) -> dict
     return summary
 
 
-def _quantiles(values: NDArray[np.float64]) -> dict[str, float | None]:
+def quantiles(values: NDArray[np.float64]) -> dict[str, float | None]:
     """The median and the 90th percentile (None for no values)."""
     if len(values) == 0:
         return {"median": None, "p90": None}
@@ -276,5 +292,5 @@ def _pose_errors(dataset: Dataset, video, truth: Sequence[AssemblyState], scorer
                 millimetres = 1000 * float(np.linalg.norm((part_pose @ centre)[:3] - (true_pose @ centre)[:3]))
                 turn = 90.0 if np.isclose(shape.half_x, shape.half_y) else 180.0
                 rows.append((video.name, keyframe.segment, frame, c, part, visible, round(millimetres, 3),
-                             round(_rotation_error_deg(part_pose, true_pose, turn), 3), bool(refined[k, c])))
+                             round(rotation_error_deg(part_pose, true_pose, turn), 3), bool(refined[k, c])))
     return rows, lost

@@ -12,7 +12,10 @@ priori equally likely); it is never below the max minus ``log K``, but it also s
 by how many of their variants fit, a prior effect: on the chair with 30% of parts hidden (an
 unseen beam fits either way round) it ranked another state above the true one by exactly
 ``log 2`` in 30% of frames (``factorasm bench identify``), where the max ties them.
-``"representative"`` scores the stored labelling only.
+``"representative"`` scores the stored labelling only. ``"turns"`` is for observations that
+name their parts (a detector that tells bricks apart by colour) but report each part's frame
+only up to its own symmetry: no parts are swapped, and each observed frame is turned to fit the
+hypothesis (:mod:`factorasm.factors.turns`).
 
 Backends: ``"fast"``, the batched closed form (rigid joints, Gaussian noise, no per-frame
 covariances); ``"gtsam"``, Levenberg-Marquardt on a GTSAM graph per frame and component;
@@ -30,7 +33,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.assembly import AssemblyState
+from factorasm.assembly import AssemblyModel, AssemblyState
 from factorasm.assembly.symmetry import state_variants
 from factorasm.data.format.observations import PoseObservations
 from factorasm.errors import FactorConfigError
@@ -44,8 +47,10 @@ from factorasm.factors.evidence import (
 )
 from factorasm.factors.gtsam_graph import GraphBuilder, GraphNoise, component_evidence_over_frames
 from factorasm.factors.terms import LinearTerms
+from factorasm.factors.turns import model_turns, turn_covariance, turn_to_hypothesis
 
 Array = NDArray[np.float64]
+SYMMETRY_CHOICES = ("max", "logsumexp", "representative", "turns")
 ROBUST_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849}
 """The usual 95%-efficiency constants of the Huber and Cauchy M-estimators."""
 
@@ -60,7 +65,7 @@ class PoseGraphFactor(Factor):
     ``"compliant"`` (then ``joint_sigma_rot_deg`` / ``joint_sigma_trans_m``); ``robust``
     ``"none"``, ``"huber"`` or ``"cauchy"`` with ``robust_k`` (default 1.345 / 2.3849, in
     whitened units); ``prior_volume_m3``, the translation volume of a free body's uniform prior;
-    ``symmetry`` ``"max"``, ``"logsumexp"`` or ``"representative"``; ``backend`` ``"auto"``,
+    ``symmetry`` ``"max"``, ``"logsumexp"``, ``"representative"`` or ``"turns"``; ``backend`` ``"auto"``,
     ``"fast"`` or ``"gtsam"``.
     """
 
@@ -82,7 +87,7 @@ class PoseGraphFactor(Factor):
             setattr(self, field, check_positive(getattr(self, field), field))
         check_choice(self.joints, "joints", ("rigid", "compliant"))
         check_choice(self.robust, "robust", ("none", "huber", "cauchy"))
-        check_choice(self.symmetry, "symmetry", ("max", "logsumexp", "representative"))
+        check_choice(self.symmetry, "symmetry", SYMMETRY_CHOICES)
         check_choice(self.backend, "backend", ("auto", "fast", "gtsam"))
         check_choice(self.use_covariance, "use_covariance", (True, False))
         if self.robust_k is not None:
@@ -124,7 +129,7 @@ class PoseGraphFactor(Factor):
         backend = self.resolved_backend(obs)
         index = ComponentIndex()
         keys = [[index.add(v) for v in self._variants(state)] for state in states]
-        evidence = self._evaluate(index, obs, backend, log_prior_volume(1.0))
+        evidence = self._evaluate(index, obs, backend, log_prior_volume(1.0), self._turns(model))
         seen = {key: obs.observed[:, list(component.parts)].any(axis=1) for key, component in index}
         per_state = [(np.stack([sum(evidence[k] for k in variant) for variant in group]),
                       {"log_prior_volume_m3": -np.stack([sum(seen[k] for k in variant) for variant in group]).astype(float)})
@@ -142,15 +147,17 @@ class PoseGraphFactor(Factor):
     def score_per_hypothesis(self, observations: PoseObservations, states: Sequence[AssemblyState]) -> Array:
         """The same scores with GTSAM and no sharing: one graph per frame and labelled variant,
         holding all its observed components (the naive reference the benchmark compares with)."""
-        obs = observations.for_model(same_model(states))
-        noise, log_volume = self._noise(), log_prior_volume(self.prior_volume_m3)
+        model = same_model(states)
+        obs = observations.for_model(model)
+        noise, log_volume, turns = self._noise(), log_prior_volume(self.prior_volume_m3), self._turns(model)
         per_state = []
         for state in states:
             totals = []
             for variant in self._variants(state):
                 index = ComponentIndex()
                 components = [index.components[key] for key in index.add(variant)]
-                inputs = [[array if array is None or array.ndim == 1 else array[0] for array in self._inputs([c], obs)]
+                inputs = [[array if array is None or array.ndim == 1 else array[0]
+                           for array in self._inputs([c], obs, turns)]
                           for c in components]
                 starts = [procrustes_start(*arrays[:3], arrays[4]) for arrays in inputs]
                 per_frame = np.empty(obs.num_frames)
@@ -166,20 +173,23 @@ class PoseGraphFactor(Factor):
 
     # ----------------------------------------------------------------------- internals
     def _variants(self, state: AssemblyState) -> tuple[AssemblyState, ...]:
-        if self.symmetry == "representative":
+        if self.symmetry in ("representative", "turns"):
             return (state,)
         return state_variants(state)
 
+    def _turns(self, model: AssemblyModel) -> Array | None:
+        """(P, M, 4, 4) the parts' own turns under ``symmetry="turns"``, else None."""
+        return model_turns(model) if self.symmetry == "turns" else None
 
     def _noise(self) -> GraphNoise:
         k = self.robust_k if self.robust_k is not None else ROBUST_DEFAULT_K.get(self.robust, 1.0)
         return GraphNoise(np.radians(self.sigma_rot_deg), self.sigma_trans_m, self.joints == "compliant",
                           np.radians(self.joint_sigma_rot_deg), self.joint_sigma_trans_m, self.robust, k)
 
-    def _evaluate(self, index: ComponentIndex, obs: PoseObservations, backend: str,
-                  log_volume: float) -> dict[ComponentKey, Array]:
+    def _evaluate(self, index: ComponentIndex, obs: PoseObservations, backend: str, log_volume: float,
+                  turns: Array | None) -> dict[ComponentKey, Array]:
         """(T,) log-evidence of every distinct component, components of one size in batches,
-        with prior log-volume ``log_volume``.
+        with prior log-volume ``log_volume`` (observed frames turned to each by ``turns``, or not).
 
         A single observed part has evidence exactly ``-log V`` under any noise model (the
         optimum fits it exactly), so singletons skip the optimiser on either backend."""
@@ -195,7 +205,7 @@ class PoseGraphFactor(Factor):
             step = max(1, _BATCH_ROWS // (obs.num_frames * size))
             for first in range(0, len(members), step):
                 chunk = members[first:first + step]
-                offsets, poses, seen, covariance, info = self._inputs([c for _, c in chunk], obs)
+                offsets, poses, seen, covariance, info = self._inputs([c for _, c in chunk], obs, turns)
                 if backend == "fast":
                     values = rigid_component_evidence(offsets, poses, seen, info, log_volume)
                 else:
@@ -206,10 +216,12 @@ class PoseGraphFactor(Factor):
                 evidence.update((key, v) for (key, _), v in zip(chunk, values))
         return evidence
 
-    def _inputs(self, components: Sequence[Component], obs: PoseObservations) -> tuple[Array, Array, NDArray[np.bool_], Array | None, Array]:
+    def _inputs(self, components: Sequence[Component], obs: PoseObservations,
+                turns: Array | None) -> tuple[Array, Array, NDArray[np.bool_], Array | None, Array]:
         """Batched arrays of C same-size components (n parts) over T frames: offsets
         (C, 1, n, 4, 4), poses (C, T, n, 4, 4), observed (C, T, n), covariance (C, T, n, 6, 6)
-        or None, info (6,)."""
+        or None, info (6,); with ``turns`` (P, M, 4, 4), poses and covariances turned to fit
+        each component (:func:`~factorasm.factors.turns.turn_to_hypothesis`)."""
         parts = np.array([c.parts for c in components])  # (C, n)
         offsets = np.stack([c.offsets for c in components])[:, None]
         poses = np.swapaxes(obs.poses[:, parts], 0, 1)
@@ -217,7 +229,12 @@ class PoseGraphFactor(Factor):
         covariance = None
         if self.use_covariance and obs.covariance is not None:
             covariance = np.swapaxes(obs.covariance[:, parts], 0, 1)
-        return offsets, poses, seen, covariance, information(np.radians(self.sigma_rot_deg), self.sigma_trans_m)
+        info = information(np.radians(self.sigma_rot_deg), self.sigma_trans_m)
+        if turns is not None and parts.shape[1] > 1:
+            poses, choice = turn_to_hypothesis(offsets, poses, seen, turns[parts], info)
+            if covariance is not None:
+                covariance = turn_covariance(covariance, turns[parts], choice)
+        return offsets, poses, seen, covariance, info
 
 
 _BATCH_ROWS = 200_000

@@ -1,6 +1,6 @@
 """The image scoring run on a small blocks twin: every keyframe scored for every candidate state,
 one task per video with a failure kept apart, resume, and the VIDEO-only row with its pose errors
-against the simulation's truth."""
+against the simulation's truth; the same for the pose-graph route, and the table of both."""
 
 from __future__ import annotations
 
@@ -47,6 +47,33 @@ def test_every_keyframe_is_scored_for_every_state_and_the_row_reads_the_scores(t
         score_images(ImagePlan(str(twin), replace(SETTINGS, refine_share=0.8)), out, Executor(), resume=True)
 
 
+def test_the_pose_graph_route_detects_bricks_scores_every_state_and_fits_the_volume_per_fold(twin, tmp_path) -> None:
+    from factorasm.experiments.pose_graph_route import DetectionPlan, detect_videos, pose_graph_rows
+
+    out = tmp_path / "run"
+    folder = detect_videos(DetectionPlan(str(twin), SETTINGS), out, Executor())
+    config = json.loads((out / "pose_graph" / "config.json").read_text())
+    assert config["pose_graph"]["symmetry"] == "turns"  # the model file's [factors.pose_graph]
+    files = sorted(folder.glob("*.npz"))
+    assert len(files) == 2
+    for path in files:
+        with np.load(path) as stored:
+            assert stored["offset"].shape == stored["components"].shape == (len(stored["segments"]),
+                                                                           len(config["states"]))
+            assert stored["observed"].any() and np.isfinite(stored["offset"]).all()
+            # a state's seen components: never more than the bricks seen at that keyframe
+            assert (stored["components"] <= stored["observed"].sum(axis=1)[:, None]).all()
+    summary = pose_graph_rows(twin, out)
+    assert summary["videos"] == 2 and summary["detected_parts"] > 0
+    # the detector finds the bricks: within half the stud pitch (a brick one stud off is 15.9 mm away)
+    assert summary["pose_error_mm"]["median"] < 8.0, summary["pose_error_mm"]
+    assert 0.0 <= summary["true_state_best_shared"] <= 1.0 and 0.0 <= summary["detected_share"] <= 1.0
+    assert set(summary["prior_volume_m3_chosen"]) <= {10.0 ** k for k in range(-6, 2)}
+    stamp = os.stat(files[0]).st_mtime_ns
+    detect_videos(DetectionPlan(str(twin), SETTINGS), out, Executor(), resume=True)
+    assert os.stat(files[0]).st_mtime_ns == stamp
+
+
 def test_a_video_that_fails_is_reported_after_the_other_is_written(twin, tmp_path) -> None:
     import shutil
 
@@ -75,6 +102,8 @@ def test_the_image_benchmark_times_the_renderers_and_a_keyframe(twin) -> None:
     assert figures["splat_over_exact"]["240x320"] > 1  # the registration renderer is the faster one
     assert 0 < figures["registration_s"]["screened"] < figures["registration_s"]["refined"]
     assert figures["keyframe_s"]["keyframes"] >= 1 and figures["distinct_components"] >= 1
+    route = figures["pose_graph_route_s"]
+    assert route["detect_per_keyframe"] > 0 and route["score_per_keyframe"] > 0 and figures["route_ratio"] > 0
 
 
 def test_the_image_assembly_command_scores_and_prints_the_row(twin, tmp_path, capsys) -> None:
@@ -82,13 +111,30 @@ def test_the_image_assembly_command_scores_and_prints_the_row(twin, tmp_path, ca
 
     out = tmp_path / "cli"
     assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1", "--refine-share", "2",
-                 "--json"]) == 0
+                 "--route", "template", "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed == json.loads((out / "summary.json").read_text()) and printed["videos"] == 2
     assert json.loads((out / "config.json").read_text())["settings"]["refine_share"] == 2
     for path in (out / "image_scores").glob("*.npz"):
         with np.load(path) as stored:
             assert not stored["refined"].any()  # a share above 1: nothing is refined
-    # the folder rule: an existing run is not silently replaced
+    # the folder rule: an existing run is not silently replaced, and the command resumes its own runs
     assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1"]) == 2
     assert "--resume" in capsys.readouterr().err
+    assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1", "--refine-share", "2",
+                 "--route", "template", "--resume", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["video_only_edit"] == printed["video_only_edit"]
+
+
+def test_both_routes_print_and_the_comparison_table_holds_each(twin, tmp_path, capsys) -> None:
+    from factorasm.cli.main import main
+
+    out = tmp_path / "both"
+    assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1", "--refine-share", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "template registration: VIDEO only" in printed and "pose graph: VIDEO only" in printed
+    table = json.loads((out / "routes.json").read_text())
+    assert set(table) == {"template_registration", "pose_graph"}
+    for route, path in (("template_registration", out / "summary.json"), ("pose_graph", out / "pose_graph" /
+                                                                          "summary.json")):
+        assert table[route]["video_only_edit"] == json.loads(path.read_text())["video_only_edit"]

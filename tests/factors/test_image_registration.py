@@ -13,7 +13,7 @@ from factorasm.factors.image import ImageCamera, ImageGeometryError, brick_shape
 from factorasm.factors.image.anchors import colour_patches
 from factorasm.factors.image.registration import (ResidualWeights, SearchSettings, base_pose, footprint,
                                                   footprint_cost, pose_params, register)
-from factorasm.factors.image.scenes import palette_of
+from factorasm.factors.image.keyframes import palette_of
 from factorasm.factors.image.skin import colour_hue
 from factorasm.factors.image.templates import component_template
 from factorasm.factors.image.views import colour_feature, prepare_view, static_mask, table_frame
@@ -237,8 +237,9 @@ def test_the_template_registration_factor_reads_cached_scores_with_a_fitted_weig
 
 
 def test_per_block_poses_find_each_shown_brick_once_with_a_covariance(model) -> None:
-    from factorasm.factors.image.blocks import block_observations, block_templates, detect_blocks
-    from factorasm.factors.image.scenes import part_features
+    from factorasm.factors.image.blocks import block_templates, detect_blocks
+    from factorasm.factors.image.detections import VideoDetections
+    from factorasm.factors.image.keyframes import part_features
 
     truth = _state(model, 0)
     rgb, depth, template = _frame(model, truth, TRUE_POSE, seed=6, hand=False)
@@ -254,7 +255,8 @@ def test_per_block_poses_find_each_shown_brick_once_with_a_covariance(model) -> 
         true_pose = TRUE_POSE @ template.T_base_part[j]
         assert np.linalg.norm(detection.T_world_part[:3, 3] - true_pose[:3, 3]) < 0.002
         assert np.all(np.linalg.eigvalsh(detection.covariance) > 0)
-    observations = block_observations(model.part_names, [found, []])
+    observations = VideoDetections.create(model.part_names, [0, 1], [0, 1], [found, []], [0.0, 0.0]).observations(
+        model.part_names)
     assert observations.observed.sum(axis=1).tolist() == [2, 0]
     # the control: without claiming pixels, a blue 2x4 is found on the blue 2x2's patch too
     from factorasm.factors.image.registration import floor_cost, register
@@ -262,6 +264,33 @@ def test_per_block_poses_find_each_shown_brick_once_with_a_covariance(model) -> 
     lone = register(coarse, fine, templates["blue_2x4"], np.array([part_palette["blue_2x4"]]), patches,
                     floor=floor_cost(fine, templates["blue_2x4"], ResidualWeights()))
     assert not lone.floor and lone.footprint >= 40
+
+
+def test_the_pose_graph_route_scores_the_truth_above_one_stud_off_from_the_detections(model) -> None:
+    from factorasm.experiments.pose_graph_route import route_factor
+    from factorasm.factors.image.blocks import block_templates, detect_blocks
+    from factorasm.factors.image.detections import VideoDetections
+    from factorasm.factors.image.keyframes import part_features
+
+    truth, shifted = _state(model, 0), _state(model, 1)
+    rgb, depth, _ = _frame(model, truth, TRUE_POSE, seed=7, hand=False)
+    coarse, fine = _views(model, rgb, depth)
+    palette, part_palette = palette_of(model)
+    found = detect_blocks(coarse, fine, block_templates(model, part_features(model)), part_palette,
+                          colour_patches(coarse, palette), OVERHEAD)
+    observations = VideoDetections.create(model.part_names, [0], [0], [found], [0.0]).observations(model.part_names)
+    factor = route_factor(model)
+    assert factor.symmetry == "turns"
+    scores = factor.score(observations, [truth, shifted, AssemblyState.empty(model)])[0]
+    assert scores[0] > scores[1] + 3 and scores[0] > scores[2]  # one stud off and apart both score worse
+    # the control: the frame of the shifted build turns the order round
+    rgb, depth, _ = _frame(model, shifted, TRUE_POSE, seed=7, hand=False)
+    coarse, fine = _views(model, rgb, depth)
+    found = detect_blocks(coarse, fine, block_templates(model, part_features(model)), part_palette,
+                          colour_patches(coarse, palette), OVERHEAD)
+    observations = VideoDetections.create(model.part_names, [0], [0], [found], [0.0]).observations(model.part_names)
+    scores = factor.score(observations, [truth, shifted])[0]
+    assert scores[1] > scores[0] + 3
 
 
 def test_the_image_tells_states_apart_by_colour_and_pose_not_by_stud_labels(model) -> None:

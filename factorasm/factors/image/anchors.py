@@ -19,6 +19,7 @@ the patch's centre, and raised so that the brick's top meets the patch's height 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,10 +99,12 @@ def colour_patches(view: FrameView, palette: Array, radius: float = 0.6, height_
 
 
 def suggested_poses(template: ComponentTemplate, part_colours: NDArray[np.intp], patches: list[Patch],
-                    rest: float = 0.008) -> Array:
+                    rest_height: Callable[[float], float | None]) -> Array:
     """(P, 6) base poses (x, y, z, yaw, roll, pitch) that put a visible brick of ``template``
     on a patch of its colour (module docstring); ``part_colours`` (K,) the palette index of each
-    template part."""
+    template part; ``rest_height(z)`` the height a base at ``z`` rests at (None: held there;
+    :meth:`~.registration.SearchSettings.rest_height`), a base below the table's is dropped
+    and a resting one snapped to its height."""
     poses = []
     for part in template.visible_parts:
         mine = template.samples[template.sample_part == part]
@@ -111,9 +114,10 @@ def suggested_poses(template: ComponentTemplate, part_colours: NDArray[np.intp],
             if patch.colour != part_colours[part]:
                 continue
             z = patch.height - top
-            if z < -rest:
+            level = rest_height(z)
+            if level is None and z < 0:
                 continue
-            z = max(z, 0.0) if z > rest else 0.0
+            z = z if level is None else level
             turns = (0, 2) if elongated and patch.elongated else (0, 1, 2, 3)
             for quarter in turns:
                 yaw = patch.axis_angle - angle + quarter * np.pi / 2

@@ -6,16 +6,20 @@ its colour's patches give the starts, so a brick whose colour the frame does not
 observed. A detection is kept where it beats the out-of-view floor and shows ``min_pixels``
 footprint pixels. Bricks of one colour compete for the same patches, so detections are taken
 best first and each claims its footprint: a later one is kept only if it still beats the floor
-with the claimed pixels unseen and shows ``min_pixels`` of its own. Its pose goes to the :class:`~factorasm.factors.pose_graph.PoseGraphFactor`,
+and shows ``min_pixels`` of its own, with a claimed pixel hidden (cost 0) where the claimer lies
+in front of it and unseen (``kappa``) where it does not. Then the bricks not found are
+registered again with those claims (``rounds`` passes, while one finds more): a brick under
+another, crossed, shows two separate ends, and alone it fits one end only. Its pose goes to the :class:`~factorasm.factors.pose_graph.PoseGraphFactor`,
 whose between-factors come from each hypothesis's stud joints, as a
-:class:`~factorasm.data.format.observations.PoseObservations` (:func:`block_observations`).
+:class:`~factorasm.data.format.observations.PoseObservations` (:mod:`.detections`).
 
 **Covariance.** The cost is a sum of squared residuals over pixels, so it is read as ``-2 log``
 of a likelihood: its curvature about the optimum, by central differences of ``h_m`` and
 ``h_deg`` along x, y and yaw, is twice the information of those three. Each variance is ``2 /
 H_ii`` (diagonal; never below ``floor_m`` or ``floor_deg`` squared); a direction the cost does not
-curve along drops the detection. A brick resting on the table is held there: height, roll and
-pitch take ``rest_m`` and ``rest_deg``; a held one (above the search's ``rest_m``) has them
+curve along drops the detection. A brick resting on the table or on a stack
+(:func:`stack_heights`, the search's ``rest_heights_m``) is held there: height, roll and pitch
+take ``rest_m`` and ``rest_deg``; a held one (resting nowhere, so touching a hand) has them
 unmeasured, ``held_m`` and ``held_deg``. GTSAM's order is ``[omega, v]`` in the body frame; the
 table-frame translation variances are turned into it by the brick's yaw.
 """
@@ -29,7 +33,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyModel, AssemblyState
-from factorasm.data.format.observations import PoseObservations
 from factorasm.factors.image.anchors import Patch
 from factorasm.factors.image.bricks import brick_shapes
 from factorasm.factors.image.registration import (ResidualWeights, SearchSettings, base_pose, floor_cost,
@@ -45,10 +48,11 @@ class DetectionSettings:
     """Which detections count and how their covariance is read (module docstring)."""
 
     min_pixels: int = 40
+    rounds: int = 2
     h_m: float = 0.001
     h_deg: float = 1.0
-    floor_m: float = 0.0003
-    floor_deg: float = 0.3
+    floor_m: float = 0.001
+    floor_deg: float = 1.0
     rest_m: float = 0.001
     rest_deg: float = 1.0
     held_m: float = 0.01
@@ -65,6 +69,13 @@ class BlockDetection:
     covariance: Array
     score: float
     pixels: int
+
+
+def stack_heights(model: AssemblyModel) -> tuple[float, ...]:
+    """The heights a lone brick's base may rest at without a hand: the table, and the top of a
+    stack of up to all the other bricks, in multiples of each brick height the model has."""
+    heights = {shape.height for shape in brick_shapes(model).values()}
+    return tuple(sorted({round(k * h, 6) for h in heights for k in range(len(model.part_names))}))
 
 
 def block_templates(model: AssemblyModel, features: dict[str, Array]) -> dict[str, ComponentTemplate]:
@@ -97,29 +108,62 @@ def detect_blocks(coarse: FrameView, fine: FrameView, templates: dict[str, Compo
                   settings: DetectionSettings = DetectionSettings()) -> list[BlockDetection]:
     """The bricks of ``templates`` found in one frame (module docstring); ``colours`` gives each
     part's palette index."""
-    candidates = []
-    for part, template in templates.items():
-        registration = register(coarse, fine, template, np.array([colours[part]]), patches, weights, search,
-                                floor=floor_cost(fine, template, weights, search.spacing_m))
-        if not registration.floor and registration.footprint >= settings.min_pixels:
-            candidates.append((registration.score, part, registration))
-    found, claimed = [], np.zeros(fine.camera.shape, dtype=bool)
+    found: list[BlockDetection] = []
+    claims = _Claims(coarse, fine, search.spacing_m)
+    floors = {part: floor_cost(fine, template, weights, search.spacing_m) for part, template in templates.items()}
     T_world_table = T_world_camera @ fine.T_camera_table
-    for _, part, registration in sorted(candidates, key=lambda c: -c[0]):
-        template = templates[part]
-        shape = footprint(fine, template, registration.T_table_base, search.spacing_m)
-        own = ~claimed[shape.rows, shape.columns]
-        unclaimed = replace(fine, valid=fine.valid & ~claimed)
-        cost, _ = footprint_cost(unclaimed, template, registration.T_table_base, weights, search.spacing_m)
-        if own.sum() < settings.min_pixels or -cost <= -floor_cost(fine, template, weights, search.spacing_m):
-            continue  # its pixels are another brick's: two bricks of one colour on one patch
-        curvature = _curvature(fine, template, registration.params, weights, settings, search.spacing_m)
-        if curvature is None:
-            continue
-        claimed[shape.rows, shape.columns] = True
-        held = registration.params[2] > search.rest_m
-        found.append(_detection(part, template, registration, curvature, T_world_table, settings, held))
+    warm: dict[str, list[Array]] = {part: [] for part in templates}
+    for _ in range(settings.rounds):
+        pending = [part for part in templates if part not in {d.part for d in found}]
+        views = claims.views()
+        candidates = []
+        for part in pending:
+            registration = register(*views, templates[part], np.array([colours[part]]), patches, weights, search,
+                                    warm[part], floor=floors[part])
+            warm[part] = [] if registration.floor else [registration.params]
+            if not registration.floor and registration.footprint >= settings.min_pixels:
+                candidates.append((registration.score, part, registration))
+        before = len(found)
+        for _, part, registration in sorted(candidates, key=lambda c: -c[0]):
+            template, pose = templates[part], registration.T_table_base
+            shape = footprint(fine, template, pose, search.spacing_m)
+            view = claims.views()[1]
+            cost, _ = footprint_cost(view, template, pose, weights, search.spacing_m)
+            own = ~claims.claimed[shape.rows, shape.columns]
+            if own.sum() < settings.min_pixels or cost >= floors[part]:
+                continue  # its pixels are another brick's: two bricks of one colour on one patch
+            curvature = _curvature(view, template, registration.params, weights, settings, search.spacing_m)
+            if curvature is None:
+                continue
+            claims.add(template, pose)
+            held = search.rest_height(registration.params[2]) is None
+            found.append(_detection(part, template, registration, curvature, T_world_table, settings, held))
+        if len(found) == before:
+            break
     return found
+
+
+class _Claims:
+    """The pixels the bricks found so far take, at both scales: ``claimed`` (fine scale) and
+    their rendered depth. A later brick sees a claimed pixel as hidden (cost 0) where the claimer
+    lies in front of it, and as unseen (``kappa``) where it does not (two bricks of one colour on
+    one patch)."""
+
+    def __init__(self, coarse: FrameView, fine: FrameView, spacing_m: float) -> None:
+        self.base, self.spacing_m = (coarse, fine), spacing_m
+        self.depth = [np.full(view.camera.shape, np.inf) for view in self.base]
+        self.claimed = np.zeros(fine.camera.shape, dtype=bool)
+
+    def add(self, template: ComponentTemplate, T_table_base: Array) -> None:
+        for view, depth in zip(self.base, self.depth):
+            shape = footprint(view, template, T_table_base, self.spacing_m)
+            np.minimum.at(depth, (shape.rows, shape.columns), shape.depth)
+        self.claimed = np.isfinite(self.depth[1])
+
+    def views(self) -> tuple[FrameView, FrameView]:
+        """The coarse and fine views with the claims: claimed pixels not valid, claimers as occluders."""
+        return tuple(replace(view, valid=view.valid & ~np.isfinite(depth), occluder_depth=depth)  # type: ignore
+                     for view, depth in zip(self.base, self.depth))
 
 
 def _detection(part: str, template: ComponentTemplate, registration, curvature: Array,  # noqa: ANN001
@@ -139,15 +183,3 @@ def _detection(part: str, template: ComponentTemplate, registration, curvature: 
     covariance[5, 5] = height ** 2
     return BlockDetection(part, pose, covariance, registration.score, registration.footprint)
 
-
-def block_observations(parts: Sequence[str], detections: Sequence[Sequence[BlockDetection]]) -> PoseObservations:
-    """(K keyframes) of detections as pose observations of ``parts`` (unobserved where none)."""
-    index = {part: n for n, part in enumerate(parts)}
-    poses = np.tile(np.eye(4), (len(detections), len(parts), 1, 1))
-    observed = np.zeros((len(detections), len(parts)), dtype=bool)
-    covariance = np.full((len(detections), len(parts), 6, 6), np.nan)
-    for k, frame in enumerate(detections):
-        for detection in frame:
-            n = index[detection.part]
-            poses[k, n], observed[k, n], covariance[k, n] = detection.T_world_part, True, detection.covariance
-    return PoseObservations.create(parts, poses, observed, covariance)

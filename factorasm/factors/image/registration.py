@@ -30,8 +30,8 @@ or outside the image at no cost and tie the true state.
    and pitch added: it finds a held pose where one fits better); the steps halve together until
    the linear one is below ``tolerance``.
 3. **What X holds.** A component rests on the table (its base at most ``rest_m`` above it;
-   the base's height never goes below 0, though a tilt may dip a corner) or is held: higher
-   than that, its footprint must touch a hand (``hand_contact`` pixels next to skin at the
+   the base's height never goes below 0, though a tilt may dip a corner; a single brick may
+   also rest on a stack, ``rest_heights_m``) or is held: anywhere else, its footprint must touch a hand (``hand_contact`` pixels next to skin at the
    scale searched), since nothing else holds it up. Without this, any component could float at the height of
    what the frame shows and leave out the bricks under it, which the top view barely sees.
 4. **The floor.** Out of view is a pose too: every pixel unseen, ``cost = kappa A`` for the
@@ -80,8 +80,9 @@ class SearchSettings:
     (``s`` times it at scale ``s``), ``candidates`` refined, the first steps (metres, degrees),
     the linear step's ``tolerance`` (metres) that ends a refinement, the evaluation budget of
     each stage, ``held`` (whether the 6-DoF stage runs), and what a held pose needs: a base
-    more than ``rest_m`` above the table must have ``hand_contact`` footprint pixels near a
-    hand (:class:`~.views.FrameView`'s ``near_hand``)."""
+    more than ``rest_m`` from every height it may rest at (``rest_heights_m`` above the table:
+    the table itself for components; the per-block detector adds the tops of stacks) must have
+    ``hand_contact`` footprint pixels near a hand (:class:`~.views.FrameView`'s ``near_hand``)."""
 
     coarse_scale: int = 2
     fine_scale: int = 1
@@ -96,6 +97,7 @@ class SearchSettings:
     held: bool = True
     rest_m: float = 0.008
     hand_contact: int = 3
+    rest_heights_m: tuple[float, ...] = (0.0,)
 
     def __post_init__(self) -> None:
         for name in ("coarse_scale", "fine_scale", "candidates", "coarse_evaluations", "fine_evaluations",
@@ -106,10 +108,21 @@ class SearchSettings:
                                          f"{0 if 'evaluations' in name else 1}, got {value!r}")
         if self.coarse_scale % self.fine_scale:
             raise ImageGeometryError(f"the fine scale {self.fine_scale} must divide the coarse scale {self.coarse_scale}")
+        heights = self.rest_heights_m
+        if not isinstance(heights, tuple) or not heights or not all(
+                isinstance(h, float) and np.isfinite(h) and h >= 0 for h in heights):
+            raise ImageGeometryError(f"search setting rest_heights_m must be a non-empty tuple of finite heights >= 0 "
+                                     f"(metres, floats), got {heights!r}")
         for name in ("spacing_m", "step_m", "step_deg", "tolerance", "rest_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ImageGeometryError(f"search setting {name} must be finite and > 0, got {value!r}")
+
+
+    def rest_height(self, z: float) -> float | None:
+        """The height of ``rest_heights_m`` a base at ``z`` rests at (within ``rest_m``); None: held."""
+        nearest = min(self.rest_heights_m, key=lambda h: abs(z - h))
+        return nearest if abs(z - nearest) <= self.rest_m else None
 
 
 @dataclass(frozen=True)
@@ -175,10 +188,20 @@ def table_errors(view: FrameView, rows: NDArray[np.intp], columns: NDArray[np.in
 def pixel_errors(view: FrameView, rows: NDArray[np.intp], columns: NDArray[np.intp], depth: Array, feature: Array,
                  weights: ResidualWeights) -> Array:
     """(N,) ``e(I_p, T_p) - e(I_p, B_p)`` at seen pixels, ``kappa`` at unseen ones, for template
-    ``depth`` (N,) and ``feature`` (N, 2) at pixels (``rows``, ``columns``) of the view."""
+    ``depth`` (N,) and ``feature`` (N, 2) at pixels (``rows``, ``columns``) of the view. Where
+    the view knows an occluder (its ``occluder_depth``) more than ``OCCLUSION_MARGIN_M`` in
+    front of the template, the pixel is explained by it and costs 0."""
     template = _errors_against(view, rows, columns, depth, feature, weights)
-    return np.where(view.valid[rows, columns], template - table_errors(view, rows, columns, weights),
-                    weights.unseen_cost)
+    errors = np.where(view.valid[rows, columns], template - table_errors(view, rows, columns, weights),
+                      weights.unseen_cost)
+    if view.occluder_depth is not None:
+        errors[view.occluder_depth[rows, columns] < depth - OCCLUSION_MARGIN_M] = 0.0
+    return errors
+
+
+OCCLUSION_MARGIN_M = 0.005
+"""How far in front of a template surface a known occluder must be to hide it (a quarter of a
+DUPLO brick's height: a brick beside another, at the same depth, does not hide it)."""
 
 
 def ideal_score(view: FrameView, template: ComponentTemplate, T_table_base: Array, weights: ResidualWeights,
@@ -229,11 +252,11 @@ class _Search:
     seen: dict[tuple[float, ...], tuple[float, int]] = field(default_factory=dict)
 
     def cost(self, params: Array) -> tuple[float, int]:
-        """The cost of a pose: held ones (above ``rest_m``) must touch a hand."""
+        """The cost of a pose: held ones (resting nowhere) must touch a hand."""
         key = tuple(np.round(params, 7))
         if key not in self.seen:
             self.evaluations += 1
-            contact = self.settings.hand_contact if params[2] > self.settings.rest_m else None
+            contact = self.settings.hand_contact if self.settings.rest_height(params[2]) is None else None
             self.seen[key] = footprint_cost(self.view, self.template, base_pose(params), self.weights,
                                             self.settings.spacing_m, contact)
         return self.seen[key]
@@ -286,7 +309,7 @@ def register(coarse_view: FrameView, fine_view: FrameView, template: ComponentTe
     from the poses the ``patches`` suggest (``part_colours`` (K,) each part's palette index) and
     the ``warm`` (6,) parameter vectors; ``refine`` runs step 2; ``floor`` is :func:`floor_cost`
     where the caller has it."""
-    starts = np.concatenate([suggested_poses(template, part_colours, list(patches), settings.rest_m),
+    starts = np.concatenate([suggested_poses(template, part_colours, list(patches), settings.rest_height),
                              np.asarray(warm, dtype=np.float64).reshape(-1, 6)])
     floor = floor_cost(fine_view, template, weights, settings.spacing_m) if floor is None else floor
     coarse = _Search(coarse_view, template, weights, settings)

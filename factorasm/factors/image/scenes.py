@@ -17,10 +17,9 @@ anywhere, so the template asserts nothing about them). Components recur across s
    decide which of the others get refined, and so leak its labels into its own scores.
 
 Every score is the cost of one pose at the fine scale, so screened and refined scores are
-comparable; refinement only raises a score. The basket and anything else that stays put is
-found once per video (:func:`~.views.static_mask`, on every ``static_stride``-th stored frame, at
-the coarse scale), and so is each component's floor (at the first keyframe: the out-of-view
-cost depends on the camera, not on the frame).
+comparable; refinement only raises a score. Frames are read by :class:`~.keyframes.KeyframeReader`
+(the static mask once per video); each component's floor is found once too, at the first
+keyframe: the out-of-view cost depends on the camera, not on the frame.
 """
 
 from __future__ import annotations
@@ -34,14 +33,11 @@ from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyModel, AssemblyState
 from factorasm.data.format.manifest import RGBDSettings
-from factorasm.factors.image.anchors import colour_patches
 from factorasm.factors.image.bricks import ImageGeometryError, brick_shapes
-from factorasm.factors.image.camera import ImageCamera
+from factorasm.factors.image.keyframes import KeyframeReader
 from factorasm.factors.image.registration import (Registration, ResidualWeights, SearchSettings, floor_cost,
                                                   ideal_score, register)
-from factorasm.factors.image.skin import colour_hue
 from factorasm.factors.image.templates import ComponentKey, ComponentTemplate, component_key, component_template
-from factorasm.factors.image.views import colour_feature, prepare_view, static_mask
 
 Array = NDArray[np.float64]
 
@@ -85,23 +81,6 @@ class VideoImageScores:
     seconds: Array
 
 
-def part_features(model: AssemblyModel) -> dict[str, Array]:
-    """The colour feature (2,) of every part's colour in the model file (:func:`~.views.colour_feature`)."""
-    missing = [p for p in model.part_names if p not in model.part_colors]
-    if missing:
-        raise ImageGeometryError(f"model {model.name!r}: part {missing[0]!r} has no colour in part_colors; the image "
-                                 f"factor needs every part's colour")
-    return {p: colour_feature(np.round(np.array(c) * 255).astype(np.uint8).reshape(1, 1, 3))[0, 0]
-            for p, c in model.part_colors.items()}
-
-
-def palette_of(model: AssemblyModel) -> tuple[Array, dict[str, int]]:
-    """The distinct colour features of the model's parts (P, 2), and each part's index in them."""
-    features = part_features(model)
-    palette = np.array(sorted({tuple(f) for f in features.values()}))
-    return palette, {p: int(np.argmin(((palette - f) ** 2).sum(axis=1))) for p, f in features.items()}
-
-
 class ImageScorer:
     """Scores ``states`` (the candidate states) in a video's keyframes (module docstring)."""
 
@@ -111,12 +90,9 @@ class ImageScorer:
         for state in self.states:
             if state.model is not model and state.model.name != model.name:
                 raise ImageGeometryError(f"a candidate state is of model {state.model.name!r}, not {model.name!r}")
-        search = settings.search
-        self.coarse = ImageCamera.from_settings(rgbd, search.coarse_scale)
-        self.fine = ImageCamera.from_settings(rgbd, search.fine_scale)
-        features = part_features(model)
-        self.palette, self.part_palette = palette_of(model)
-        self.brick_hues = sorted({colour_hue(c) for c in model.part_colors.values()})
+        self.reader = KeyframeReader(model, rgbd, settings.search, settings.static_share, settings.static_stride)
+        self.coarse, self.fine, self.palette = self.reader.coarse, self.reader.fine, self.reader.palette
+        features = self.reader.features
         shapes = self.shapes = brick_shapes(model)
         keys: dict[ComponentKey, int] = {}
         self.templates: list[ComponentTemplate] = []
@@ -132,27 +108,12 @@ class ImageScorer:
                     self.templates.append(component_template(state, component, shapes, features))
                 mine.append(keys[key])
             self.state_components.append(mine)
-        self.part_colours = [np.array([self.part_palette[p] for p in t.parts]) for t in self.templates]
-
-    def static_masks(self, video) -> dict[int, NDArray[np.bool_]]:  # noqa: ANN001 - a dataset Video
-        """The video's static mask (:func:`~.views.static_mask` on every ``static_stride``-th
-        stored frame) at the coarse scale and, repeated, at the fine one; by scale."""
-        stored = range(0, len(video.rgbd.frames), self.settings.static_stride)
-        try:
-            coarse = static_mask(self.coarse, [video.rgbd.depth_m(i) for i in stored], self.settings.static_share)
-        except ImageGeometryError as error:
-            raise ImageGeometryError(f"video {video.name!r}: {error}") from None
-        factor = self.coarse.scale // self.fine.scale
-        return {self.coarse.scale: coarse, self.fine.scale: np.kron(coarse, np.ones((factor, factor), dtype=bool))}
+        self.part_colours = [np.array([self.reader.part_palette[p] for p in t.parts]) for t in self.templates]
 
     def score_video(self, video) -> VideoImageScores:  # noqa: ANN001 - a dataset Video
         """Every keyframe of ``video`` (a :class:`~factorasm.data.format.dataset.Video` with RGB-D
         frames and keyframes) scored for every candidate state."""
-        if video.rgbd is None or not video.keyframes:
-            raise ImageGeometryError(f"video {video.name!r} has no RGB-D frames or no keyframes to score")
         settings, search = self.settings, self.settings.search
-        static = self.static_masks(video)
-        stamps = np.asarray(video.rgbd.timestamps, dtype=np.float64)
         count, components = len(video.keyframes), len(self.templates)
         params = np.zeros((count, components, 6))
         scores = np.zeros((count, components))
@@ -162,17 +123,10 @@ class ImageScorer:
         tables = np.zeros((count, 4, 4))
         previous: list[Registration | None] = [None] * components
         floors: list[float] = []
-        for k, keyframe in enumerate(video.keyframes):
-            started = time.perf_counter()
-            frame = int(np.argmin(np.abs(stamps - keyframe.timestamp)))
-            frames[k] = frame
-            where = f"{video.name} keyframe {keyframe.segment} (stored frame {frame})"
-            rgb, depth = video.rgbd.rgb(frame), video.rgbd.depth_m(frame)
-            coarse = prepare_view(self.coarse, rgb, depth, self.brick_hues, static[self.coarse.scale], where)
-            fine = coarse if search.fine_scale == search.coarse_scale else \
-                prepare_view(self.fine, rgb, depth, self.brick_hues, static[self.fine.scale], where)
-            patches = colour_patches(coarse, self.palette)
-            tables[k] = fine.T_camera_table
+        started = time.perf_counter()
+        for view in self.reader.keyframes(video):
+            k, coarse, fine, patches = view.index, view.coarse, view.fine, view.patches
+            frames[k], tables[k] = view.frame, fine.T_camera_table
             if not floors:
                 floors = [floor_cost(fine, template, settings.weights, search.spacing_m) for template in self.templates]
             found = []
@@ -193,6 +147,7 @@ class ImageScorer:
                 refined[k, c], floor[k, c] = registration.refined, registration.floor
             previous = list(found)
             seconds[k] = time.perf_counter() - started
+            started = time.perf_counter()
         state_scores = np.array([[scores[k, mine].sum() for mine in self.state_components] for k in range(count)])
         segments = np.array([keyframe.segment for keyframe in video.keyframes], dtype=np.int64)
         return VideoImageScores(segments, frames, state_scores.reshape(count, len(self.states)), params, scores,

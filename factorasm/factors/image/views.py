@@ -129,8 +129,9 @@ class FrameView:
     """One frame at ``camera``'s scale (module docstring): ``depth`` (rows, columns) metres,
     ``feature`` (rows, columns, 2), ``valid`` and ``foreground`` masks, ``near_hand`` (skin
     above the table grown by ``hand_reach`` full-resolution pixels: where a held component can
-    be), the ``table`` plane, ``table_depth`` (rows, columns), ``table_feature`` (2,) and
-    ``T_camera_table`` (4, 4)."""
+    be), the ``table`` plane, ``table_depth`` (rows, columns), ``table_feature`` (2,),
+    ``T_camera_table`` (4, 4) and ``occluder_depth`` (rows, columns), the depth of bricks already
+    found in front (``inf`` where none; None: no such map, as for the template route)."""
 
     camera: ImageCamera
     depth: Array
@@ -142,6 +143,7 @@ class FrameView:
     table_depth: Array
     table_feature: Array
     T_camera_table: Array
+    occluder_depth: Array | None = None
 
 
 def prepare_view(camera: ImageCamera, rgb: NDArray[np.uint8], depth: Array, brick_hues: Sequence[float],
