@@ -10,7 +10,7 @@ often the true state (as the image sees it) scores best, ties shared (a keyframe
 score ``n`` states share, the truth among them, counts ``1/n``). It prints that rate at each
 prior volume of the route's grid, and at the best one.
 
-    python benchmarks/calibrate_pose_graph_route.py --data BLOCKS2 [--out FILE.json]
+    python -m benchmarks.calibrate_pose_graph_route --data BLOCKS2 [--out FILE.json]
 """
 
 from __future__ import annotations

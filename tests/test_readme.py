@@ -244,3 +244,19 @@ def test_the_readme_route_table_is_the_recorded_comparison():
         for route, name in (("template_registration", "template registration"), ("pose_graph", "pose graph")):
             expected.append([f"{name}, seed {seed}", *_route_cells(table[route])])
     assert rows == expected
+
+
+def test_the_readme_route_calibration_table_is_the_recorded_seed_2_grid():
+    found = [t for t in markdown_tables((ROOT / "README.md").read_text()) if t[0][0] == "loss, floors (on seed 2)"]
+    assert len(found) == 1
+    header, *rows = found[0]
+    assert header[1:] == ["true state best, ties shared", "at prior volume (m^3)"]
+    recorded = json.loads((IMAGE_RECORDS / "calibration_seed2" / "pose_graph_route.json").read_text())
+    expected = []
+    for r in recorded:
+        volumes = r["true_best_by_volume"]
+        best = max(volumes, key=lambda v: volumes[v])
+        default = " (the default)" if (r["robust"], r["floor_m"]) == ("cauchy", 0.002) else ""
+        expected.append([f"{r['robust']}, {1000 * r['floor_m']:g} mm / {r['floor_deg']:g}°{default}",
+                         f"{100 * r['true_best']:.1f}%", best])
+    assert rows == expected

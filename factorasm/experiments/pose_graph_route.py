@@ -55,7 +55,7 @@ ROUTE_FACTOR = {"symmetry": "turns", "robust": "cauchy"}
 turned to each hypothesis, and a Cauchy loss, since a brick registered at the wrong place
 (half hidden, on the wrong patch) must not outweigh every other detection. Chosen on the
 calibration seed 2 (``benchmarks/results/image_assembly/README.md``)."""
-PRIOR_VOLUMES_M3 = tuple(10.0 ** k for k in range(-6, 2))
+PRIOR_VOLUMES_M3 = tuple(10.0 ** k for k in range(-12, 2))
 """The grid of the prior volume ``V`` (m^3) each fold chooses from on its training videos."""
 
 
@@ -103,8 +103,8 @@ def detect_video_task(data: str, name: str, plan: DetectionPlan) -> dict[str, Ar
     started = time.perf_counter()
     terms = factor.linear_terms(detections.observations(detector.parts), states)
     pose_graph_s = time.perf_counter() - started
-    return {**asdict(detections), "offset": terms.offset[:, :, 0], "components": -terms.terms["log_prior_volume_m3"][:, :, 0],
-            "pose_graph_s": np.array(pose_graph_s)}
+    return {**asdict(detections), "offset": terms.offset[:, :, 0],
+            "components": -terms.terms["log_prior_volume_m3"][:, :, 0], "pose_graph_s": np.array(pose_graph_s)}
 
 
 def detect_videos(plan: DetectionPlan, out: str | Path, executor: Executor | None = None, resume: bool = False,

@@ -48,7 +48,7 @@ def test_every_keyframe_is_scored_for_every_state_and_the_row_reads_the_scores(t
 
 
 def test_the_pose_graph_route_detects_bricks_scores_every_state_and_fits_the_volume_per_fold(twin, tmp_path) -> None:
-    from factorasm.experiments.pose_graph_route import DetectionPlan, detect_videos, pose_graph_rows
+    from factorasm.experiments.pose_graph_route import PRIOR_VOLUMES_M3, DetectionPlan, detect_videos, pose_graph_rows
 
     out = tmp_path / "run"
     folder = detect_videos(DetectionPlan(str(twin), SETTINGS), out, Executor())
@@ -68,7 +68,7 @@ def test_the_pose_graph_route_detects_bricks_scores_every_state_and_fits_the_vol
     # the detector finds the bricks: within half the stud pitch (a brick one stud off is 15.9 mm away)
     assert summary["pose_error_mm"]["median"] < 8.0, summary["pose_error_mm"]
     assert 0.0 <= summary["true_state_best_shared"] <= 1.0 and 0.0 <= summary["detected_share"] <= 1.0
-    assert set(summary["prior_volume_m3_chosen"]) <= {10.0 ** k for k in range(-6, 2)}
+    assert set(summary["prior_volume_m3_chosen"]) <= set(PRIOR_VOLUMES_M3)
     stamp = os.stat(files[0]).st_mtime_ns
     detect_videos(DetectionPlan(str(twin), SETTINGS), out, Executor(), resume=True)
     assert os.stat(files[0]).st_mtime_ns == stamp
@@ -138,3 +138,18 @@ def test_both_routes_print_and_the_comparison_table_holds_each(twin, tmp_path, c
     for route, path in (("template_registration", out / "summary.json"), ("pose_graph", out / "pose_graph" /
                                                                           "summary.json")):
         assert table[route]["video_only_edit"] == json.loads(path.read_text())["video_only_edit"]
+
+
+def test_the_route_refuses_a_pose_graph_factor_that_swaps_bricks_and_takes_its_own_without_one() -> None:
+    import tomllib
+
+    from factorasm.assembly.modelfile import model_from_dict, resolve_model_path
+    from factorasm.errors import FactorConfigError
+    from factorasm.experiments.pose_graph_route import ROUTE_FACTOR, route_factor
+
+    raw = tomllib.loads(resolve_model_path("duplo_blocks").read_text())
+    raw["factors"]["pose_graph"]["symmetry"] = "max"
+    with pytest.raises(FactorConfigError, match="symmetry = 'turns'.*got 'max'"):
+        route_factor(model_from_dict(raw))
+    del raw["factors"]["pose_graph"]
+    assert route_factor(model_from_dict(raw)).robust == ROUTE_FACTOR["robust"]

@@ -9,15 +9,17 @@ best first and each claims its footprint: a later one is kept only if it still b
 and shows ``min_pixels`` of its own, with a claimed pixel hidden (cost 0) where the claimer lies
 in front of it and unseen (``kappa``) where it does not. Then the bricks not found are
 registered again with those claims (``rounds`` passes, while one finds more): a brick under
-another, crossed, shows two separate ends, and alone it fits one end only. Its pose goes to the :class:`~factorasm.factors.pose_graph.PoseGraphFactor`,
-whose between-factors come from each hypothesis's stud joints, as a
+another, crossed, shows two separate ends, and alone it fits one end only. Each pose goes to
+the :class:`~factorasm.factors.pose_graph.PoseGraphFactor`, whose between-factors come from
+each hypothesis's stud joints, as a
 :class:`~factorasm.data.format.observations.PoseObservations` (:mod:`.detections`).
 
 **Covariance.** The cost is a sum of squared residuals over pixels, so it is read as ``-2 log``
 of a likelihood: its curvature about the optimum, by central differences of ``h_m`` and
 ``h_deg`` along x, y and yaw, is twice the information of those three. Each variance is ``2 /
-H_ii`` (diagonal; never below ``floor_m`` or ``floor_deg`` squared); a direction the cost does not
-curve along drops the detection. A brick resting on the table or on a stack
+H_ii`` (diagonal; never below ``floor_m`` or ``floor_deg`` squared, 2 mm and 2 degrees, chosen
+on the seed-2 twin by ``benchmarks/calibrate_pose_graph_route.py``); a direction the cost does
+not curve along drops the detection. A brick resting on the table or on a stack
 (:func:`stack_heights`, the search's ``rest_heights_m``) is held there: height, roll and pitch
 take ``rest_m`` and ``rest_deg``; a held one (resting nowhere, so touching a hand) has them
 unmeasured, ``held_m`` and ``held_deg``. GTSAM's order is ``[omega, v]`` in the body frame; the
@@ -51,8 +53,8 @@ class DetectionSettings:
     rounds: int = 2
     h_m: float = 0.001
     h_deg: float = 1.0
-    floor_m: float = 0.001
-    floor_deg: float = 1.0
+    floor_m: float = 0.002
+    floor_deg: float = 2.0
     rest_m: float = 0.001
     rest_deg: float = 1.0
     held_m: float = 0.01
