@@ -27,8 +27,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from benchmarks.timing import interleaved, rounded
 from factorasm.data.format.dataset import load_dataset
 from factorasm.experiments.image_assembly import ImagePlan, keyframed_vocabulary, score_images

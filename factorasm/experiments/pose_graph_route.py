@@ -74,11 +74,11 @@ class DetectionPlan:
 
 
 def route_factor(model: AssemblyModel) -> PoseGraphFactor:
-    """The model file's ``pose_graph`` factor, or :data:`ROUTE_FACTOR`'s; one that swaps parts
-    (``symmetry`` other than ``"turns"`` or ``"representative"``) is refused: detections name
-    their bricks by colour."""
+    """The model file's ``pose_graph`` factor, or :data:`ROUTE_FACTOR`'s; one whose ``symmetry``
+    is not ``"turns"`` is refused: detections name their bricks by colour (no swaps) and give
+    each frame only up to its brick's own turns (the stored labelling alone misfits them)."""
     factor = factors_from_model(model).get("pose_graph") or make_factor("pose_graph", ROUTE_FACTOR)
-    if factor.symmetry not in ("turns", "representative"):
+    if factor.symmetry != "turns":
         raise FactorConfigError(f"model {model.name!r}: the pose-graph route needs [factors.pose_graph] symmetry = "
                                 f"'turns' (detections tell bricks apart by colour), got {factor.symmetry!r}",
                                 "symmetry")

@@ -53,7 +53,7 @@ def test_the_pose_graph_route_detects_bricks_scores_every_state_and_fits_the_vol
     out = tmp_path / "run"
     folder = detect_videos(DetectionPlan(str(twin), SETTINGS), out, Executor())
     config = json.loads((out / "pose_graph" / "config.json").read_text())
-    assert config["pose_graph"]["symmetry"] == "turns"  # the model file's [factors.pose_graph]
+    assert config["pose_graph"]["symmetry"] == "turns"
     files = sorted(folder.glob("*.npz"))
     assert len(files) == 2
     for path in files:
@@ -148,8 +148,24 @@ def test_the_route_refuses_a_pose_graph_factor_that_swaps_bricks_and_takes_its_o
     from factorasm.experiments.pose_graph_route import ROUTE_FACTOR, route_factor
 
     raw = tomllib.loads(resolve_model_path("duplo_blocks").read_text())
-    raw["factors"]["pose_graph"]["symmetry"] = "max"
-    with pytest.raises(FactorConfigError, match="symmetry = 'turns'.*got 'max'"):
-        route_factor(model_from_dict(raw))
+    for symmetry in ("max", "representative"):
+        raw["factors"]["pose_graph"]["symmetry"] = symmetry
+        with pytest.raises(FactorConfigError, match=f"symmetry = 'turns'.*got '{symmetry}'"):
+            route_factor(model_from_dict(raw))
+    raw["factors"]["pose_graph"].update(symmetry="turns", robust="huber")
+    assert route_factor(model_from_dict(raw)).robust == "huber"  # the model file's settings, not the route's
     del raw["factors"]["pose_graph"]
     assert route_factor(model_from_dict(raw)).robust == ROUTE_FACTOR["robust"]
+
+
+def test_bad_detection_settings_are_typed_errors_naming_the_field() -> None:
+    from factorasm.factors.image import ImageGeometryError
+    from factorasm.factors.image.blocks import DetectionSettings
+    from factorasm.factors.image.registration import SearchSettings
+
+    for field, value in (("rounds", 0), ("h_m", 0.0), ("floor_deg", -1.0), ("min_pixels", 2.5)):
+        with pytest.raises(ImageGeometryError, match=f"detection setting {field}"):
+            DetectionSettings(**{field: value})
+    with pytest.raises(ImageGeometryError, match="rest_heights_m"):
+        SearchSettings(rest_heights_m=(0.0, -0.02))
+    assert SearchSettings(rest_heights_m=(0,)).rest_height(0.003) == 0  # whole numbers are heights too

@@ -22,9 +22,13 @@ def world():
         return AssemblyState.from_joints(model, [Joint("blue_2x2", f"anti_stud_{a}", "red_2x4", f"stud_{b}")
                                                  for a, b in pairs])
 
-    states = [AssemblyState.empty(model), on_red(0), on_red(1)]
+    states = [AssemblyState.empty(model), on_red(0), on_red(1), on_red(2)]
+    # on_red(2) is on_red(0) with the 2x4 turned half round: the same state as the image sees it
     sequences = {"a": [states[0], states[1]], "b": [states[0], states[2]], "c": [states[0], states[1]],
-                 "d": [states[0], states[2]]}
+                 "d": [states[0], states[2]],
+                 "e": [states[0], AssemblyState.from_joints(model, [Joint("green_2x2", "anti_stud_1", "red_2x4",
+                                                                          "stud_1")])]}
+    states.append(sequences["e"][1])  # only video e passes through it: never in its own vocabulary
     keys = [state_key(s, brick_shapes(model)) for s in states]
     return states, sequences, keys
 
@@ -32,28 +36,36 @@ def world():
 def _figures(world, score):
     states, sequences, keys = world
     index = {s: i for i, s in enumerate(states)}
-    scores = {name: np.array([[score(index[t], s) for s in range(3)] for t in truth])
+    scores = {name: np.array([[score(index[t], s) for s in range(len(states))] for t in truth])
               for name, truth in sequences.items()}
     hidden = {name: [0.0, 0.5] for name in sequences}
-    return selection_figures(list(sequences), sequences, states, keys, lambda name, training: scores[name], hidden)
+
+    def scores_of(name, training):
+        assert name not in training and sorted(training) == sorted(set(sequences) - {name})  # leave one out
+        return scores[name]
+
+    return selection_figures(list(sequences), sequences, states, keys, scores_of, hidden)
 
 
 def test_an_oracle_scores_every_figure_full_and_its_mutant_loses_the_rivals(world) -> None:
     oracle = _figures(world, lambda truth, s: float(s == truth))
-    assert oracle["true_state_best"] == oracle["true_state_best_shared"] == 1.0
+    # 9 keyframes count: video e's last state is in no other video's vocabulary
+    assert oracle["true_state_best_of"] == 9 and oracle["true_state_best"] == oracle["true_state_best_shared"] == 1.0
     assert oracle["stud_offset_precision"] == 1.0 and oracle["stud_offset_keyframes"] == 4  # shift 0 vs 1
-    assert oracle["tied_share"] == 0.0 and oracle["video_only_edit"] == "100.0+/-0.0"
-    assert oracle["by_hands"]["hands"]["keyframes"] == 4 and oracle["by_hands"]["clear"]["keyframes"] == 4
-    rival = {0: 0, 1: 2, 2: 1}
+    assert oracle["tied_share"] == 0.0 and oracle["per_video_edit"][:4] == [100.0] * 4
+    assert oracle["per_video_edit"][4] < 100.0  # e's unseen state cannot be predicted
+    assert oracle["by_hands"]["hands"]["keyframes"] == 4 and oracle["by_hands"]["clear"]["keyframes"] == 5
+    rival = {0: 0, 1: 2, 2: 1, 3: 1, 4: 4}
     mutant = _figures(world, lambda truth, s: float(s == rival[truth]))
-    assert mutant["stud_offset_precision"] == 0.0 and mutant["true_state_best"] == 0.5  # only the empty keyframes
+    assert mutant["stud_offset_precision"] == 0.0 and mutant["true_state_best"] == 5 / 9  # the empty keyframes
     assert mutant["by_hands"]["hands"]["true_state_best_shared"] == 0.0
 
 
 def test_flat_scores_share_their_ties(world) -> None:
     flat = _figures(world, lambda truth, s: 0.0)
     assert flat["tied_share"] == 1.0
-    assert flat["true_state_best_shared"] == pytest.approx(1 / 3)  # three states the image tells apart
+    # a to d: four states the image tells apart (on_red(2) is on_red(0)); e: three, its own state is not one
+    assert flat["true_state_best_shared"] == pytest.approx((8 / 4 + 1 / 3) / 9)
     assert flat["stud_offset_precision"] == pytest.approx(1 / 2)
 
 

@@ -282,7 +282,8 @@ def test_the_pose_graph_route_scores_the_truth_above_one_stud_off_from_the_detec
     factor = route_factor(model)
     assert factor.symmetry == "turns"
     scores = factor.score(observations, [truth, shifted, AssemblyState.empty(model)])[0]
-    assert scores[0] > scores[1] + 3 and scores[0] > scores[2]  # one stud off and apart both score worse
+    # one stud off and apart both score worse (by nats: the Cauchy loss bounds a misfit brick's cost)
+    assert scores[0] > scores[1] + 1 and scores[0] > scores[2]
     # the control: the frame of the shifted build turns the order round
     rgb, depth, _ = _frame(model, shifted, TRUE_POSE, seed=7, hand=False)
     coarse, fine = _views(model, rgb, depth)
@@ -290,7 +291,7 @@ def test_the_pose_graph_route_scores_the_truth_above_one_stud_off_from_the_detec
                           colour_patches(coarse, palette), OVERHEAD)
     observations = VideoDetections.create(model.part_names, [0], [0], [found], [0.0]).observations(model.part_names)
     scores = factor.score(observations, [truth, shifted])[0]
-    assert scores[1] > scores[0] + 3
+    assert scores[1] > scores[0] + 1
 
 
 def test_the_image_tells_states_apart_by_colour_and_pose_not_by_stud_labels(model) -> None:

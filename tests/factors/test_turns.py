@@ -40,10 +40,12 @@ def _stack(model, shift: int) -> AssemblyState:
     return AssemblyState.from_joints(model, joints)
 
 
-def _observations(model, state, seed: int, turned: bool, covariance: bool = False) -> PoseObservations:
+def _observations(model, state, seed: int, turned: bool, covariance: bool = False,
+                  outlier: np.ndarray | None = None) -> PoseObservations:
     """Six frames of the state's part poses at random places, 1 degree and 2 mm of noise, each
     part's frame turned by a random one of its own symmetries (``turned``), one part unseen at
-    frame 3."""
+    frame 3; ``outlier`` (4, 4) misplaces part a's detection by it. The covariance is the
+    detector's kind: anisotropic in x and y, turned by each brick's yaw (off-diagonal terms)."""
     rng = np.random.default_rng(seed)
     offsets = state.component_poses("b")
     parts = list(model.part_names)
@@ -57,13 +59,18 @@ def _observations(model, state, seed: int, turned: bool, covariance: bool = Fals
             turn = drawn if turned else np.eye(4)
             noise = se3_exp(np.concatenate([rng.normal(0, np.radians(1.0), 3), rng.normal(0, 0.002, 3)]))
             poses[t, n] = X @ offsets[part] @ noise @ turn
+            if outlier is not None and part == "a":
+                poses[t, n] = poses[t, n] @ outlier
     observed = np.ones((6, 3), dtype=bool)
     observed[3, 1] = False
-    spread = np.diag([np.radians(1.5) ** 2] * 3 + [0.003 ** 2] * 3)
+    spread = np.diag([np.radians(1.0) ** 2, np.radians(2.0) ** 2, np.radians(1.5) ** 2, 0.002 ** 2, 0.004 ** 2,
+                      0.003 ** 2])
+    yaw = rot_z(0.4)[:3, :3]
+    spread[3:, 3:] = yaw @ spread[3:, 3:] @ yaw.T  # off-diagonal x-y terms, as a turned brick's
     return PoseObservations.create(parts, poses, observed, np.tile(spread, (6, 3, 1, 1)) if covariance else None)
 
 
-@pytest.mark.parametrize("covariance", [False, True], ids=["closed form", "gtsam with covariances"])
+@pytest.mark.parametrize("covariance", [False, True], ids=["closed form", "gtsam with turned covariances"])
 def test_turns_equals_the_enumeration_of_the_parts_own_turns(three_bricks, covariance) -> None:
     states = [_stack(three_bricks, 0), _stack(three_bricks, 1), AssemblyState.empty(three_bricks)]
     obs = _observations(three_bricks, states[0], seed=3, turned=True, covariance=covariance)
@@ -74,6 +81,18 @@ def test_turns_equals_the_enumeration_of_the_parts_own_turns(three_bricks, covar
     seen = obs.observed[:, 1]  # with b unseen (frame 3), a one-stud shift on b changes nothing seen
     assert (turns[seen, 0] > turns[seen, 1] + 3).all()  # one stud off: the turns cannot rescue it
     np.testing.assert_allclose(turns[~seen, 0], turns[~seen, 1])
+
+
+def test_a_misregistered_anchor_does_not_turn_the_others_wrong(three_bricks) -> None:
+    """Part a, the first seen, is detected 45 degrees and 1 cm off: every anchor is tried, so the
+    turns still come within a hair of the enumeration under the route's Cauchy loss."""
+    state = _stack(three_bricks, 0)
+    misplaced = rot_z(np.radians(45.0))
+    misplaced[:3, 3] = [0.01, 0.0, 0.0]
+    obs = _observations(three_bricks, state, seed=11, turned=True, covariance=True, outlier=misplaced)
+    turns = PoseGraphFactor(symmetry="turns", robust="cauchy").score(obs, [state])[:, 0]
+    enumerated = PoseGraphFactor(symmetry="max", robust="cauchy").score(obs, [state])[:, 0]
+    assert (turns <= enumerated + 1e-6).all() and (turns >= enumerated - 0.05).all(), turns - enumerated
 
 
 def test_turned_observations_score_as_unturned_ones_and_the_labelling_alone_fails(three_bricks) -> None:

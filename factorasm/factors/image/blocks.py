@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from factorasm.assembly import AssemblyModel, AssemblyState
 from factorasm.factors.image.anchors import Patch
-from factorasm.factors.image.bricks import brick_shapes
+from factorasm.factors.image.bricks import ImageGeometryError, brick_shapes
 from factorasm.factors.image.registration import (ResidualWeights, SearchSettings, base_pose, floor_cost,
                                                   footprint, footprint_cost, register)
 from factorasm.factors.image.templates import ComponentTemplate, component_template
@@ -59,6 +59,16 @@ class DetectionSettings:
     rest_deg: float = 1.0
     held_m: float = 0.01
     held_deg: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("min_pixels", "rounds"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ImageGeometryError(f"detection setting {name} must be a whole number >= 1, got {value!r}")
+        for name in ("h_m", "h_deg", "floor_m", "floor_deg", "rest_m", "rest_deg", "held_m", "held_deg"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ImageGeometryError(f"detection setting {name} must be finite and > 0, got {value!r}")
 
 
 @dataclass(frozen=True)

@@ -110,9 +110,9 @@ class SearchSettings:
             raise ImageGeometryError(f"the fine scale {self.fine_scale} must divide the coarse scale {self.coarse_scale}")
         heights = self.rest_heights_m
         if not isinstance(heights, tuple) or not heights or not all(
-                isinstance(h, float) and np.isfinite(h) and h >= 0 for h in heights):
+                isinstance(h, (int, float)) and not isinstance(h, bool) and np.isfinite(h) and h >= 0 for h in heights):
             raise ImageGeometryError(f"search setting rest_heights_m must be a non-empty tuple of finite heights >= 0 "
-                                     f"(metres, floats), got {heights!r}")
+                                     f"(metres), got {heights!r}")
         for name in ("spacing_m", "step_m", "step_deg", "tolerance", "rest_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
