@@ -25,6 +25,11 @@ from factorasm.processes import check_main_guard, exit_with_parent
 EXECUTORS = ("local", "dask")
 
 
+class WorkerDied(FactorasmError):
+    """A local worker process died mid-task (killed, out of memory); the pool is gone, and so is
+    every task not yet finished."""
+
+
 class Executor:
     """Runs tasks one after another in this process (``workers=1``, the reference)."""
 
@@ -80,9 +85,10 @@ class LocalExecutor(Executor):
             for future in as_completed(futures):
                 error = future.exception()
                 if isinstance(error, BrokenProcessPool):
-                    raise FactorasmError(f"a worker process died ({error}); if this ran from a script, keep its code "
-                                         f"under `if __name__ == \"__main__\":` (workers are spawned and import the "
-                                         f"script again), or pass workers=1") from error
+                    raise WorkerDied(f"a worker process died (killed, or out of memory: {error}); the tasks that "
+                                     f"finished before are kept, and a resumed run does the rest. If this ran from a "
+                                     f"script, keep its code under `if __name__ == \"__main__\":` (workers are "
+                                     f"spawned and import the script again), or pass workers=1") from error
                 yield futures[future], error if error is not None else future.result()
 
 

@@ -260,3 +260,29 @@ def test_the_readme_route_calibration_table_is_the_recorded_seed_2_grid():
         expected.append([f"{r['robust']}, {1000 * r['floor_m']:g} mm / {r['floor_deg']:g}°{default}",
                          f"{100 * r['true_best']:.1f}%", best])
     assert rows == expected
+
+
+def _records(name: str) -> dict[int, list[list[str]]]:
+    with_seed = {}
+    for seed in (0, 1):
+        with (ROOT / "benchmarks" / "results" / "blocks_crossval" / f"seed{seed}" / name).open(newline="") as handle:
+            with_seed[seed] = list(csv.reader(handle))
+    return with_seed
+
+
+def test_the_readme_blocks_tables_are_the_recorded_runs():
+    """The blocks experiment's two tables: each seed's cells are seedN/summary.csv and
+    seedN/ablation.csv of benchmarks/results/blocks_crossval, to the digit."""
+    text = (ROOT / "README.md").read_text()
+    results = [t for t in markdown_tables(text) if t[0][1:2] == ["seed 0: assembly edit"]]
+    ablation = [t for t in markdown_tables(text) if t[0][1:3] == ["seed 0", "rel. impr."]]
+    assert len(results) == 1 and len(ablation) == 1
+    summary, table = _records("summary.csv"), _records("ablation.csv")
+    plain = [[cell.replace("+/-", " ± ") for cell in row] for row in summary[0]]
+    assert [row[0] for row in results[0][1:]] == [row[0] for row in plain[1:]]
+    for row, first, second in zip(results[0][1:], summary[0][1:], summary[1][1:]):
+        assert row[1:5] == [c.replace("+/-", " ± ") for c in (first[1], first[2], second[1], second[2])]
+    assert [row[0] for row in ablation[0][1:]] == [row[0] for row in table[0][1:]]
+    for row, first, second in zip(ablation[0][1:], table[0][1:], table[1][1:]):
+        assert row[1:5] == [first[1].replace("+/-", " ± "), first[2], second[1].replace("+/-", " ± "), second[2]]
+        assert row[7] == first[3]

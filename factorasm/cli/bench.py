@@ -23,7 +23,9 @@ BENCHMARKS = {
     "score": "the pose-graph fast path against one-Pose3-per-component GTSAM and the per-part GTSAM graphs on "
              "the chair twin",
     "identify": "how often each factor ranks a twin frame's true state first",
-    "crossval": "the full 18-fold run on 1 and 2 local workers and a 2-worker Dask LocalCluster",
+    "crossval": "the full 18-fold run on 1 and 2 local workers and a 2-worker Dask LocalCluster; with a blocks "
+                "--model, the blocks experiment's 61-fold run from cached evidence on 1 and 2 workers (--full: "
+                "also with the image evidence made from scratch)",
     "simulate": "time and disk of the DUPLO blocks twin, per video and in all, and the renderer's costs",
     "imu": "the IMU connection classifier: training time per epoch, inference pair-samples/s, the 5-fold wall time",
     "image": "the image factor: renders/s of its renderer beside the exact one, seconds per registration and per "
@@ -57,9 +59,13 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     options.workers_option(bench, what="simulate: generating processes; imu --full: folds trained at once; "
                                         "image --full: videos scored at once")
     bench.add_argument("--data", type=Path, default=None,
-                       help="imu, image: a blocks dataset folder (default: the cached default twin of --seed)")
+                       help="imu, image: a blocks dataset folder (default: the cached default twin of --seed); "
+                            "crossval (blocks): the dataset the cached runs read")
     bench.add_argument("--full", action="store_true", help="imu: also run the whole 5-fold train-imu and time it; "
-                                                           "image: also score the whole dataset and time it")
+                                                           "image: also score the whole dataset and time it; "
+                                                           "crossval (blocks): also the run without cached image scores")
+    bench.add_argument("--imu-run", type=Path, default=None, help="crossval (blocks): the train-imu run of --data")
+    bench.add_argument("--image-run", type=Path, default=None, help="crossval (blocks): the image-assembly run of --data")
     options.json_option(bench)
     bench.set_defaults(run=_bench)
 
@@ -123,6 +129,13 @@ def _load_file(name: str, path: Path, package: bool = False) -> ModuleType:
     return module
 
 
+def _is_blocks(model: str) -> bool:
+    from factorasm.assembly import load_model
+    from factorasm.experiments.blocks_runs import is_blocks_model
+
+    return is_blocks_model(load_model(model))
+
+
 def _bench(args: argparse.Namespace) -> int:
     """Load the checkout's benchmark (:func:`load_benchmark`) and run it."""
     if args.repeats < 1:
@@ -134,6 +147,12 @@ def _bench(args: argparse.Namespace) -> int:
     elif args.name == "score":
         result = bench.bench_score(model, args.seed, frames=args.frames or 8, repeats=args.repeats,
                                    max_actions=args.max_actions)
+    elif args.name == "crossval" and _is_blocks(model):
+        if args.data is None or args.imu_run is None or args.image_run is None:
+            raise FactorasmError("bench crossval on a blocks model times the run from cached evidence: give --data, "
+                                 "--imu-run and --image-run (a blocks dataset, its train-imu and image-assembly runs)")
+        result = load_benchmark(benchmarks_root(), "blocks_crossval").bench_blocks_crossval(
+            model, args.data, args.imu_run, args.image_run, full=args.full)
     elif args.name == "crossval":
         result = bench.bench_crossval(model, args.seed)
     elif args.name == "simulate":

@@ -43,6 +43,15 @@ def _add_crossval(commands: argparse._SubParsersAction) -> None:
     options.workers_option(crossval)
     crossval.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
     crossval.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    crossval.add_argument("--segments", choices=["known", "joint"], default=None,
+                          help="known: ground-truth segments and keyframes (the paper's blocks protocol, the default "
+                               "for a blocks model); joint: joint segmentation of the streams (the chair's)")
+    crossval.add_argument("--imu-run", type=Path, default=None, metavar="DIR",
+                          help="blocks: a train-imu run of --data holding every video's out-of-fold connection odds "
+                               "(default: OUT/inputs/imu, trained if missing)")
+    crossval.add_argument("--image-run", type=Path, default=None, metavar="DIR",
+                          help="blocks: an image-assembly run of --data holding every keyframe's image scores "
+                               "(default: OUT/inputs/image, scored if missing)")
     options.seed_option(crossval)
     crossval.add_argument("--seeds", type=options.seeds, default=(),
                           help="several twin seeds, comma-separated (e.g. 0,1,2,3,4): one run each in OUT/seed_N, "
@@ -85,7 +94,8 @@ def _crossval(args: argparse.Namespace) -> int:
         runs = crossval(args.model, args.data, args.out, factor=args.factor, folds=str(args.folds),
                         fold_seed=args.fold_seed, settings=settings, seeds=args.seeds or args.seed, knobs=knobs, ablation=args.ablation,
                         open_vocabulary=args.open, cache=args.cache, plots=not args.no_plots,
-                        overwrite=args.overwrite, resume=args.resume, executor=executor, progress=options.progress)
+                        overwrite=args.overwrite, resume=args.resume, executor=executor, segments=args.segments,
+                        imu_run=args.imu_run, image_run=args.image_run, progress=options.progress)
     print(runs.text())
     return 0
 

@@ -57,22 +57,13 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
 def _train_imu(args: argparse.Namespace) -> int:
     from factorasm.assembly import load_model
     from factorasm.executors import make_executor
-    from factorasm.experiments.imu_connections import ImuPlan, train_imu
+    from factorasm.experiments.imu_connections import recipe_plan, train_imu
     from factorasm.experiments.run_folders import claim_folder
-    from factorasm.factors.base import make_factor
-    from factorasm.factors.imu.features import FeatureSpec
 
-    model = load_model(args.model)
-    recipe = dict(make_factor("imu_connection", model.factor_specs.get("imu_connection", {})).classifier)
-    settings = {k: recipe[k] for k in ("inputs", "rate_hz", "window_s") if k in recipe}
-    settings.update({k: v for k, v in {"inputs": args.inputs, "rate_hz": args.rate_hz}.items() if v is not None})
-    features = FeatureSpec(**settings)
-    training = dict(recipe.get("training", {}))
-    if args.epochs is not None:
-        training["epochs"] = args.epochs
+    overrides = {"inputs": args.inputs, "rate_hz": args.rate_hz, "epochs": args.epochs}
+    plan = recipe_plan(load_model(args.model), args.data, overrides, folds=args.folds, seed=args.seed,
+                       fold_seed=args.fold_seed, device=args.device)
     claim_folder(args.out, overwrite=args.overwrite, resume=args.resume, inputs=[args.data])
-    plan = ImuPlan(args.data, folds=args.folds, seed=args.seed, fold_seed=args.fold_seed, features=features,
-                   tcn=dict(recipe.get("tcn", {})), training=training, device=args.device)
     with make_executor(args.executor, args.workers, args.scheduler) as executor:
         rows = train_imu(plan, args.out, executor, resume=args.resume, plots=not args.no_plots,
                          progress=options.progress)

@@ -55,6 +55,8 @@ def report(out: str | Path) -> str:
         rows = read_table(ablation)
         return f"ablation ({out})\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}\n{_notes(rows)}"
     config = json.loads((out / "config.json").read_text())
+    if config.get("segments") == "known":
+        return _blocks_report(out, config)
     per_video = read_table(out / "per_video.csv")
     rows = read_table(summary)
     head = (f"{config['factor']} on {config['data']}: {len(per_video) - 1} test videos in {len(config['folds'])} folds, "
@@ -65,3 +67,15 @@ def report(out: str | Path) -> str:
         ablation = read_table(out / "ablation.csv")
         text += f"\nablation\n\n{text_table(ablation)}\n\nMarkdown:\n\n{markdown_table(ablation)}\n"
     return text
+
+
+def _blocks_report(out: Path, config: dict) -> str:
+    """A blocks run's results and ablation tables, with the paper's figures (``paper.csv``)."""
+    head = (f"blocks experiment on {config['data']}: {len(config['folds'])} folds over "
+            f"{sum(len(f) for f in config['folds'])} keyframed videos, ground-truth segments, fusing "
+            f"{', '.join(config['factors'])}")
+    parts = [head]
+    for title, name in (("results", "summary.csv"), ("ablation", "ablation.csv"), ("the paper's figures", "paper.csv")):
+        rows = read_table(out / name)
+        parts.append(f"{title}\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}")
+    return "\n\n".join(parts) + "\n"

@@ -28,6 +28,7 @@ from factorasm.errors import FactorasmError
 from factorasm.evaluation.report import report
 from factorasm.evaluation.seeds import write_seed_table
 from factorasm.executors import Executor
+from factorasm.experiments.blocks_runs import BLOCKS_CALIBRATION_SEEDS, blocks_crossval, is_blocks_model
 from factorasm.experiments.calibration import CALIBRATION_SEEDS
 from factorasm.experiments.crossval import CrossvalPlan, chosen_factor, run_ablation, run_crossval
 from factorasm.experiments.run_folders import DEFAULT_RUNS, claim_folder
@@ -78,16 +79,36 @@ def crossval(model: str | Path, data: str | Path | None = None, out: str | Path 
              seeds: int | Sequence[int] = 0, knobs: Mapping[str, str] | None = None, ablation: bool = False,
              open_vocabulary: bool = False, cache: str | Path | None = None, plots: bool = True,
              overwrite: bool = False, resume: bool = False, executor: Executor | None = None,
+             segments: str | None = None, imu_run: str | Path | None = None, image_run: str | Path | None = None,
              progress: Progress = lambda message: None) -> CrossvalRuns:
     """Cross-validate ``factor`` of the model file ``model`` (a path or a shipped model's name;
     default its first factor) as the module docstring says, the folds on ``executor`` (entered
     by the caller; default this process). ``folds``: ``"loo"`` or a number k of round-robin
     folds (``fold_seed``: dealt from a seeded permutation instead); ``knobs`` set the twin's difficulty (twins only); ``ablation`` runs every factor of
     the model file with and without the sequence model (``open_vocabulary``: over both
-    vocabularies). Returns what ran; its :meth:`CrossvalRuns.text` is what the command prints."""
+    vocabularies). A model file that declares a factor of the blocks streams runs the blocks
+    experiment instead (:func:`_blocks`: ``segments``, ``imu_run`` and ``image_run`` are its).
+    Returns what ran; its :meth:`CrossvalRuns.text` is what the command prints."""
     model = resolve_model_path(model).resolve()
-    settings = settings or FoldSettings()
     executor = executor or Executor()
+    if is_blocks_model(load_model(model)):
+        chair_only = {"--factor": factor is not None, "--ablation": ablation, "--open": open_vocabulary,
+                      "--knob": bool(knobs), "--seeds": not isinstance(seeds, int),
+                      "fold settings (--w-obs-grid, --durations, ...)": settings not in (None, FoldSettings())}
+        given = [name for name, used in chair_only.items() if used]
+        if given:
+            raise FactorasmError(f"{given[0]} applies to the chair's cross-validation; the blocks experiment "
+                                 f"({model.name}) fuses every factor its model file declares and writes its ablation "
+                                 f"itself")
+        return _blocks(model, data, out, folds, fold_seed, seeds, segments or "known", imu_run, image_run, cache,
+                       overwrite, resume, executor, progress)
+    if segments not in (None, "joint"):
+        raise FactorasmError(f"--segments {segments}: the chair's cross-validation segments the streams jointly "
+                             f"(--segments joint); known segments are the blocks experiment's protocol")
+    if imu_run is not None or image_run is not None:
+        raise FactorasmError("--imu-run and --image-run give a blocks run its evidence; this model declares no "
+                             "blocks factor")
+    settings = settings or FoldSettings()
     factor = chosen_factor(model, factor)
     over_seeds = not isinstance(seeds, int)
     if data is not None and over_seeds:
@@ -111,6 +132,24 @@ def crossval(model: str | Path, data: str | Path | None = None, out: str | Path 
     if over_seeds:
         return CrossvalRuns(out, runs.seeds, runs.cells, write_seed_table(out, runs.cells))
     return runs
+
+
+def _blocks(model: Path, data: str | Path | None, out: str | Path | None, folds: str, fold_seed: int | None,
+            seed: int, segments: str, imu_run: str | Path | None, image_run: str | Path | None,
+            cache: str | Path | None, overwrite: bool, resume: bool, executor: Executor,
+            progress: Progress) -> CrossvalRuns:
+    """The blocks experiment (:func:`~factorasm.experiments.blocks_runs.blocks_crossval`)."""
+    out = Path(out) if out is not None else default_out(data, seed, f"{load_model(model).name}-{segments}")
+    if data is None and seed in BLOCKS_CALIBRATION_SEEDS:
+        progress(f"note: seed {seed} is the blocks twin's calibration seed; figures on it are not held out")
+    start = time.perf_counter()
+    blocks_crossval(model, None if data is None else Path(data), out, folds=folds, fold_seed=fold_seed, seed=seed,
+                    segments=segments, imu_run=None if imu_run is None else Path(imu_run),
+                    image_run=None if image_run is None else Path(image_run),
+                    cache=None if cache is None else Path(cache), overwrite=overwrite, resume=resume,
+                    executor=executor, progress=progress)
+    progress(f"finished in {time.perf_counter() - start:.1f} s; results in {out}")
+    return CrossvalRuns(out, None)
 
 
 def _run_one(plan: CrossvalPlan, out: Path, seed: int, cells: dict[str, dict[int, Path]], executor: Executor,

@@ -48,6 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from factorasm.assembly import AssemblyModel
 from factorasm.data.format.dataset import Dataset, Video, load_dataset
 from factorasm.errors import FactorasmError
 from factorasm.executors import Executor, LocalExecutor
@@ -192,6 +193,24 @@ def train_fold(job: FoldJob, prepared: Mapping[str, VideoPairs], threads: int | 
         logits = classifier.logits(prepared[name].labelled.features)
         odds[name] = (logits, classifier.calibration(logits))
     return FoldResult(classifier, odds, seconds, torch.get_num_threads())
+
+
+def recipe_plan(model: AssemblyModel, data: str | Path, overrides: Mapping[str, object] | None = None,
+                **plan: object) -> ImuPlan:
+    """The :class:`ImuPlan` of the model file's ``[factors.imu_connection.classifier]`` recipe on
+    ``data``; ``overrides`` replace its ``inputs``, ``rate_hz`` or ``epochs`` where not ``None``;
+    ``plan`` sets the plan's other fields (folds, seeds, device)."""
+    from factorasm.factors.base import make_factor
+
+    recipe = dict(make_factor("imu_connection", model.factor_specs.get("imu_connection", {})).classifier)
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    settings = {k: recipe[k] for k in ("inputs", "rate_hz", "window_s") if k in recipe}
+    settings.update({k: given[k] for k in ("inputs", "rate_hz") if k in given})
+    training = dict(recipe.get("training", {}))
+    if "epochs" in given:
+        training["epochs"] = given["epochs"]
+    return ImuPlan(Path(data), features=FeatureSpec(**settings), tcn=dict(recipe.get("tcn", {})), training=training,
+                   **plan)
 
 
 def train_imu(plan: ImuPlan, out: str | Path, executor: Executor | None = None, resume: bool = False,

@@ -216,7 +216,7 @@ def test_the_transition_products_equal_numpy(sparse):
 
 # ------------------------------------------------------------------------ import layering
 LAYERS = [
-    {"kernels", "segments"},
+    {"kernels", "segments", "chain"},
     {"semiring"},
     {"durations", "transitions", "windows"},
     {"semimarkov"},

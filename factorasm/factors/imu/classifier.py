@@ -26,7 +26,7 @@ set than the caller's raises :class:`ImuCheckpointError` naming the file and the
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 

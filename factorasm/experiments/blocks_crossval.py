@@ -1,0 +1,254 @@
+"""``factorasm crossval duplo_blocks --segments known``: the paper's blocks experiment (Sec. V-B)
+end to end, every factor the model file declares fused in one model.
+
+The protocol: the keyframed videos, leave one video out (or k folds), ground-truth segments and
+keyframes, the state space, transitions and every weight fitted on each fold's training videos
+(:mod:`factorasm.pipelines.known_segments`), edit scores of the assembly states and of the
+actions between them (:mod:`.blocks_states`). The evidence is read from the runs that cache it
+(:mod:`.blocks_inputs`): the IMU connection odds of a ``train-imu`` run (the paper's 5-fold
+protocol over every video: each video's odds come from the classifier of the one fold that did
+not train on it) and the image scores of an ``image-assembly`` run (computed once per video;
+they do not depend on training).
+
+**Cells** (:func:`blocks_cells`): each combination the tables need of the declared factors, with
+and without the sequence model: ``IMU``, ``VIDEO`` (template registration), ``POSE GRAPH`` (the
+image factor's pose-graph route), their fusions, each ``+ SEQ``. One task per cell and fold on
+an executor; a run folder (``OUT``) holds::
+
+    config.json                 model, data, factors, the input runs' configurations, folds, cells, versions
+    cells/CELL/folds/fold_NN.json   one file per finished fold (written atomically; --resume keeps them)
+    cells/CELL/summary.csv      the cell's table (rows assembly, action; mean+/-std over videos)
+    cells/CELL/per_video.csv    every test video's edit scores, out-of-vocabulary share and fitted weights
+    cells/CELL/predictions.csv  per video and segment: keyframe time, true and predicted state
+    states.csv                  the candidate states (index, joints)
+    summary.csv                 the paper's results table: rows VIDEO, VIDEO + IMU (each + SEQ);
+                                columns Edit Score (assembly), Edit Score (action)
+    ablation.csv                the paper's ablation: IMU, VIDEO, VIDEO + IMU, VIDEO + IMU + SEQ with
+                                the relative improvement in error rate, then the cells beyond the paper
+    paper.csv                   the paper's figures of both tables, for comparison
+
+The relative improvement of a row is the paper's: ``(100 - e_before) / (100 - e) - 1`` in per
+cent, ``e`` the mean assembly edit score and ``e_before`` that of the row it is compared with (the
+row above it for the paper's rows, named in ``compared with``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from factorasm.assembly import load_model
+from factorasm.errors import FactorasmError
+from factorasm.executors import Executor
+from factorasm.experiments.blocks_inputs import (BLOCKS_FACTORS, FACTOR_TERMS, RUN_CONFIGS, RUN_KINDS, SIGNED_TERMS,
+                                                 BlocksCorpus, blocks_corpus, check_streams)
+from factorasm.experiments.blocks_states import PhysicalActions
+from factorasm.experiments.crossval import fold_groups
+from factorasm.experiments.outputs import load_fold_results, result_record, summary_table
+from factorasm.experiments.run_folders import record_run_config
+from factorasm.files import atomic_write, csv_text, library_versions
+from factorasm.pipelines.corpus import cached_dataset
+from factorasm.pipelines.known_segments import FusionSettings, run_known_fold
+from factorasm.pipelines.protocol import FoldResult
+from factorasm.text import counted
+
+Progress = Callable[[str], None]
+PAPER_RESULTS = {"VIDEO": ("61.2+/-36.3", "58.6+/-35.9"), "VIDEO + IMU": ("77.5+/-28.6", "72.8+/-29.8")}
+"""The paper's "Results: Block-building dataset" (assembly edit, action edit)."""
+PAPER_ABLATION = {"IMU": "40.3+/-18.1", "VIDEO": "43.5+/-23.0", "VIDEO + IMU": "54.8+/-21.5",
+                  "VIDEO + IMU + SEQ": "77.5+/-28.6"}
+"""The paper's "Ablation study" (assembly edit), in its row order."""
+RESULT_ROWS = {"VIDEO": "VIDEO + SEQ", "VIDEO + IMU": "VIDEO + IMU + SEQ",
+               "VIDEO + IMU + POSE GRAPH": "VIDEO + IMU + POSE GRAPH + SEQ"}
+"""Each results row and the cell it reads (the paper's rows decode with the sequence model)."""
+SUMMARY_HEADER = ["name", "Edit Score (assembly)", "Edit Score (action)"]
+ABLATION_HEADER = ["name", "Edit Score", "Rel. Improvement", "compared with", "Edit Score (action)"]
+
+
+class BlocksRunError(FactorasmError):
+    """A blocks cross-validation that cannot start, resume or finish; finished folds stay on disk."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One row of the tables: the fused ``factors`` and whether the sequence model decodes."""
+
+    factors: tuple[str, ...]
+    sequence_model: bool
+
+    @property
+    def name(self) -> str:
+        return " + ".join([BLOCKS_FACTORS[f] for f in self.factors] + (["SEQ"] if self.sequence_model else []))
+
+    @property
+    def folder(self) -> str:
+        return self.name.lower().replace(" + ", "+").replace(" ", "_")
+
+    def settings(self) -> FusionSettings:
+        terms = tuple(t for f in self.factors for t in FACTOR_TERMS[f])
+        return FusionSettings(terms, self.sequence_model, tuple(t for t in terms if t in SIGNED_TERMS))
+
+
+def blocks_cells(factors: Sequence[str]) -> list[Cell]:
+    """The cells the tables need of the declared ``factors`` (module docstring), the paper's
+    ablation rows first: each factor alone, the image and IMU fused, all three fused."""
+    order = [f for f in ("template_registration", "imu_connection", "pose_graph") if f in factors]
+    groups: list[tuple[str, ...]] = [(f,) for f in ("imu_connection", "template_registration", "pose_graph") if f in factors]
+    if {"template_registration", "imu_connection"} <= set(factors):
+        groups.append(("template_registration", "imu_connection"))
+    if len(order) == 3:
+        groups.append(tuple(order))
+    return [Cell(g, sequence_model) for sequence_model in (False, True) for g in groups]
+
+
+@dataclass(frozen=True)
+class BlocksPlan:
+    """A blocks run: the model file, the dataset, the input runs (``{"imu": train-imu folder,
+    "image": image-assembly folder}``), the folds (``"loo"`` or k, drawn by ``fold_seed``)."""
+
+    model: Path
+    data: Path
+    runs: dict[str, Path]
+    folds: str = "loo"
+    fold_seed: int | None = None
+
+
+def run_blocks_crossval(plan: BlocksPlan, out: str | Path, executor: Executor, resume: bool = False,
+                        progress: Progress = lambda message: None) -> list[list[str]]:
+    """Run ``plan`` into ``out`` (module docstring) and return the rows of ``summary.csv``. Raises
+    :class:`BlocksRunError` naming the failed folds (after writing every other one)."""
+    out = Path(out)
+    model = load_model(plan.model)
+    dataset = cached_dataset(plan.data, plan.model)
+    if model.fingerprint != dataset.model.fingerprint:
+        raise BlocksRunError(f"model file {plan.model} describes another assembly than {plan.data}'s model")
+    factors = list(model.factor_specs)
+    check_streams(dataset, factors)
+    progress(f"reading the evidence of {', '.join(factors)} for the keyframed videos of {plan.data}")
+    corpus = blocks_corpus(dataset, factors, plan.runs)
+    groups = fold_groups([v.name for v in corpus.videos], plan.folds, plan.fold_seed)
+    cells = blocks_cells(factors)
+    record_run_config(out, _config(plan, dataset, factors, groups, cells), resume, BlocksRunError)
+    start = {f: float(model.factor_specs[f].get("weight", 0)) for f in factors if model.factor_specs[f].get("weight")}
+    pending = [(cell, k) for cell in cells for k in range(len(groups)) if not _fold_path(out, cell, k).exists()]
+    progress(f"{out}: {counted(len(cells), 'cell')} x {counted(len(groups), 'fold')}, {len(pending)} to run")
+    failures = _run_tasks(corpus, groups, pending, start, executor, out, progress)
+    if failures:
+        raise BlocksRunError(f"{len(failures)} of {len(cells) * len(groups)} folds failed; the others are in "
+                             f"{out / 'cells'} (--resume runs the rest); " + "; ".join(
+                                 f"{cell.name} fold {k} ({', '.join(groups[k])}): {error!r}"
+                                 for (cell, k), error in failures[:3]))
+    return write_tables(out, corpus, cells)
+
+
+def _config(plan: BlocksPlan, dataset, factors: list[str], groups: list[list[str]],  # noqa: ANN001 - a Dataset
+            cells: list[Cell]) -> dict[str, object]:
+    """Everything that determines the results, and the versions that produced them."""
+    inputs = {}
+    for factor in factors:
+        path = plan.runs[RUN_KINDS[factor]] / RUN_CONFIGS[factor][0]
+        inputs[factor] = {"run": str(plan.runs[RUN_KINDS[factor]].resolve()),
+                          "config_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    return {"model": str(plan.model), "model_fingerprint": dataset.model.fingerprint, "data": str(plan.data),
+            "data_manifest_sha256": hashlib.sha256((plan.data / "dataset.json").read_bytes()).hexdigest(),
+            "segments": "known", "factors": {f: dataset.model.factor_specs[f] for f in factors}, "inputs": inputs,
+            "folds": groups, "cells": [c.name for c in cells], "versions": library_versions()}
+
+
+def _fold_path(out: Path, cell: Cell, fold: int) -> Path:
+    return out / "cells" / cell.folder / "folds" / f"fold_{fold:02d}.json"
+
+
+def _run_tasks(corpus: BlocksCorpus, groups: list[list[str]], pending: list[tuple[Cell, int]],
+               start: dict[str, float], executor: Executor, out: Path, progress: Progress) -> list:
+    """Run the pending (cell, fold) tasks, writing each fold as it finishes; the failures."""
+    from tqdm import tqdm
+
+    tasks = [(corpus, cell.settings(), groups[k], start) for cell, k in pending]  # one corpus: shipped once
+    failures = []
+    for index, result in tqdm(executor.run(_fold_task, tasks), total=len(tasks), desc="blocks folds", unit="fold"):
+        cell, fold = pending[index]
+        if isinstance(result, BaseException):
+            failures.append(((cell, fold), result))
+            progress(f"{cell.name} fold {fold} ({', '.join(groups[fold])}) FAILED: {result!r}")
+            continue
+        atomic_write(_fold_path(out, cell, fold), json.dumps([result_record(fold, r) for r in result]))
+    return failures
+
+
+def _fold_task(corpus: BlocksCorpus, settings: FusionSettings, test_names: Sequence[str],
+               start: dict[str, float]) -> list[FoldResult]:
+    """One fold of one cell: its test videos by name, fitted on every other keyframed video."""
+    tests = [v for v in corpus.videos if v.name in test_names]
+    training = [v for v in corpus.videos if v.name not in test_names]
+    return run_known_fold(tests, training, settings, PhysicalActions(corpus.candidates),
+                          {t: w for t, w in start.items() if t in settings.terms})
+
+
+def write_tables(out: Path, corpus: BlocksCorpus, cells: Sequence[Cell]) -> list[list[str]]:
+    """Each cell's files, ``states.csv``, ``summary.csv`` and ``ablation.csv`` (module docstring)
+    from the finished folds; the rows of ``summary.csv``."""
+    actions = PhysicalActions(corpus.candidates)
+    edits: dict[str, tuple[str, str, float]] = {}
+    for cell in cells:
+        records = load_fold_results(out / "cells" / cell.folder)
+        table = summary_table(records)
+        atomic_write(out / "cells" / cell.folder / "summary.csv", csv_text(
+            [["name", *table["assembly"]]] + [[row, *table[row].values()] for row in ("assembly", "action")]))
+        _write_cell_records(out / "cells" / cell.folder, records, actions)
+        edits[cell.name] = (table["assembly"]["Edit Score"], table["action"]["Edit Score"],
+                            float(np.mean([r["metrics"]["assembly"]["edit"] for r in records])))
+    atomic_write(out / "states.csv", csv_text([["state", "num_joints", "joints"]] + [
+        [str(k), str(len(s.joints)), " ".join(str(j) for j in sorted(s.joints))] for k, s in enumerate(corpus.candidates)]))
+    summary = [SUMMARY_HEADER] + [[row, *edits[cell][:2]] for row, cell in RESULT_ROWS.items() if cell in edits]
+    atomic_write(out / "summary.csv", csv_text(summary))
+    atomic_write(out / "ablation.csv", csv_text(ablation_rows(edits)))
+    atomic_write(out / "paper.csv", csv_text([["table", *SUMMARY_HEADER[:2], SUMMARY_HEADER[2]]]
+                                             + [["results", name, *values] for name, values in PAPER_RESULTS.items()]
+                                             + [["ablation", name, value, ""] for name, value in PAPER_ABLATION.items()]))
+    return summary
+
+
+def ablation_rows(edits: dict[str, tuple[str, str, float]]) -> list[list[str]]:
+    """The ablation table (module docstring) from each cell's (assembly edit, action edit, mean
+    assembly edit): the paper's rows in its order, then the others, each compared with the
+    cell without its last ingredient."""
+    names = [n for n in PAPER_ABLATION if n in edits] + [n for n in edits if n not in PAPER_ABLATION]
+    rows = [ABLATION_HEADER]
+    for k, name in enumerate(names):
+        before = names[k - 1] if name in PAPER_ABLATION and k > 0 else _without_last(name, edits)
+        relative = "" if before is None else f"{100 * ((100 - edits[before][2]) / (100 - edits[name][2]) - 1):.1f}"
+        rows.append([name, edits[name][0], relative, before or "", edits[name][1]])
+    return rows
+
+
+def _without_last(name: str, edits: dict) -> str | None:
+    """The cell that lacks ``name``'s last ingredient (``SEQ``, else its last factor), if run."""
+    parts = name.split(" + ")
+    before = " + ".join(parts[:-1])
+    return before if len(parts) > 1 and before in edits else None
+
+
+def _write_cell_records(folder: Path, records: Sequence[dict], actions: PhysicalActions) -> None:
+    """``per_video.csv`` and ``predictions.csv`` of one cell."""
+    lines = [["video", "fold", "segments", "out_of_vocabulary", "vocabulary_size", "assembly_edit", "action_edit",
+              "assembly_accuracy", "parameters"]]
+    rows = [["video", "segment", "keyframe_s", "true_state", "predicted_state", "true_action", "predicted_action"]]
+    for r in records:
+        lines.append([r["video"], str(r["fold"]), str(len(r["truth"])), f"{r['out_of_vocabulary']:.4f}",
+                      str(r["vocabulary_size"]), f"{r['metrics']['assembly']['edit']:.2f}",
+                      f"{r['metrics']['action']['edit']:.2f}", f"{r['metrics']['assembly']['accuracy']:.2f}",
+                      json.dumps({k: float(f"{v:.6g}") for k, v in r["parameters"].items()})])
+        true_actions = actions.frame_labels(np.asarray(r["truth"]))
+        predicted_actions = actions.frame_labels(np.asarray(r["predicted"]))
+        for m, (t, p) in enumerate(zip(r["truth"], r["predicted"])):
+            rows.append([r["video"], str(m), f"{r['times'][m]:.3f}", str(t), str(p), actions.describe(int(true_actions[m])),
+                         actions.describe(int(predicted_actions[m]))])
+    atomic_write(folder / "per_video.csv", csv_text(lines))
+    atomic_write(folder / "predictions.csv", csv_text(rows))
+
