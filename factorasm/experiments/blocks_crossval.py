@@ -20,6 +20,9 @@ an executor; a run folder (``OUT``) holds::
     cells/CELL/summary.csv      the cell's table (rows assembly, action; mean+/-std over videos)
     cells/CELL/per_video.csv    every test video's edit scores, out-of-vocabulary share and fitted weights
     cells/CELL/predictions.csv  per video and segment: keyframe time, true and predicted state
+    plots/VIDEO.png             the paper's error figure: predicted over true states, drawn
+    plots/confused.png          the (true, predicted) pairs most often confused, drawn
+                                (both of the cell fusing the most factors with the sequence model)
     states.csv                  the candidate states (index, joints)
     summary.csv                 the paper's results table: rows VIDEO, VIDEO + IMU (each + SEQ);
                                 columns Edit Score (assembly), Edit Score (action)
@@ -116,6 +119,7 @@ class BlocksPlan:
     runs: dict[str, Path]
     folds: str = "loo"
     fold_seed: int | None = None
+    plots: bool = True
 
 
 def run_blocks_crossval(plan: BlocksPlan, out: str | Path, executor: Executor, resume: bool = False,
@@ -143,7 +147,25 @@ def run_blocks_crossval(plan: BlocksPlan, out: str | Path, executor: Executor, r
                              f"{out / 'cells'} (--resume runs the rest); " + "; ".join(
                                  f"{cell.name} fold {k} ({', '.join(groups[k])}): {error!r}"
                                  for (cell, k), error in failures[:3]))
-    return write_tables(out, corpus, cells)
+    summary = write_tables(out, corpus, cells)
+    if plan.plots:
+        write_plots(out, corpus, cells)
+    return summary
+
+
+def write_plots(out: Path, corpus: BlocksCorpus, cells: Sequence[Cell]) -> None:
+    """``plots/VIDEO.png`` (the paper's error figure) and ``plots/confused.png`` of the cell
+    that fuses the most factors with the sequence model."""
+    from factorasm.experiments.state_thumbnails import plot_confusions, plot_sequences
+
+    cell = max((c for c in cells if c.sequence_model), key=lambda c: len(c.factors))
+    records = load_fold_results(out / "cells" / cell.folder)
+    for r in records:
+        edit = r["metrics"]["assembly"]["edit"]
+        plot_sequences(corpus.candidates, r["truth"], r["predicted"], out / "plots" / f"{r['video']}.png",
+                       f"{r['video']}, {cell.name}: predicted (top, wrong ones framed) over true; assembly edit {edit:.1f}")
+    plot_confusions(corpus.candidates, {r["video"]: (r["truth"], r["predicted"]) for r in records},
+                    out / "plots" / "confused.png")
 
 
 def _config(plan: BlocksPlan, dataset, factors: list[str], groups: list[list[str]],  # noqa: ANN001 - a Dataset

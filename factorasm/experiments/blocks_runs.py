@@ -42,7 +42,7 @@ def is_blocks_model(model: AssemblyModel) -> bool:
 
 def blocks_crossval(model_path: Path, data: Path | None, out: Path, *, folds: str = "loo", fold_seed: int | None = None,
                     seed: int = 0, segments: str = "known", imu_run: Path | None = None, image_run: Path | None = None,
-                    cache: Path | None = None, overwrite: bool = False, resume: bool = False,
+                    cache: Path | None = None, plots: bool = True, overwrite: bool = False, resume: bool = False,
                     executor: Executor | None = None, progress: Progress = lambda message: None) -> Path:
     """The module docstring's run into ``out``; returns ``out``."""
     from factorasm.twins import cached_blocks_twin
@@ -60,7 +60,8 @@ def blocks_crossval(model_path: Path, data: Path | None, out: Path, *, folds: st
         if runs[kind] is None:
             runs[kind] = out / "inputs" / kind
             make_input(kind, model, data, runs[kind], executor, resume or runs[kind].exists(), progress)
-    plan = BlocksPlan(model_path, data, {k: Path(v).resolve() for k, v in runs.items() if v is not None}, folds, fold_seed)
+    plan = BlocksPlan(model_path, data, {k: Path(v).resolve() for k, v in runs.items() if v is not None}, folds, fold_seed,
+                      plots)
     run_blocks_crossval(plan, out, executor, resume, progress)
     return out
 

@@ -101,7 +101,7 @@ def crossval(model: str | Path, data: str | Path | None = None, out: str | Path 
                                  f"({model.name}) fuses every factor its model file declares and writes its ablation "
                                  f"itself")
         return _blocks(model, data, out, folds, fold_seed, seeds, segments or "known", imu_run, image_run, cache,
-                       overwrite, resume, executor, progress)
+                       plots, overwrite, resume, executor, progress)
     if segments not in (None, "joint"):
         raise FactorasmError(f"--segments {segments}: the chair's cross-validation segments the streams jointly "
                              f"(--segments joint); known segments are the blocks experiment's protocol")
@@ -136,7 +136,7 @@ def crossval(model: str | Path, data: str | Path | None = None, out: str | Path 
 
 def _blocks(model: Path, data: str | Path | None, out: str | Path | None, folds: str, fold_seed: int | None,
             seed: int, segments: str, imu_run: str | Path | None, image_run: str | Path | None,
-            cache: str | Path | None, overwrite: bool, resume: bool, executor: Executor,
+            cache: str | Path | None, plots: bool, overwrite: bool, resume: bool, executor: Executor,
             progress: Progress) -> CrossvalRuns:
     """The blocks experiment (:func:`~factorasm.experiments.blocks_runs.blocks_crossval`)."""
     out = Path(out) if out is not None else default_out(data, seed, f"{load_model(model).name}-{segments}")
@@ -146,7 +146,7 @@ def _blocks(model: Path, data: str | Path | None, out: str | Path | None, folds:
     blocks_crossval(model, None if data is None else Path(data), out, folds=folds, fold_seed=fold_seed, seed=seed,
                     segments=segments, imu_run=None if imu_run is None else Path(imu_run),
                     image_run=None if image_run is None else Path(image_run),
-                    cache=None if cache is None else Path(cache), overwrite=overwrite, resume=resume,
+                    cache=None if cache is None else Path(cache), plots=plots, overwrite=overwrite, resume=resume,
                     executor=executor, progress=progress)
     progress(f"finished in {time.perf_counter() - start:.1f} s; results in {out}")
     return CrossvalRuns(out, None)

@@ -80,6 +80,7 @@ def test_the_run_writes_the_papers_two_tables_from_its_cells(inputs, tmp_path) -
         "imu_connection", "template_registration"}
     text = runs.text()
     assert "results" in text and "ablation" in text and "77.5" in text  # with the paper's figures
+    assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["confused.png", "v000.png", "v001.png", "v002.png"]
     predictions = _read(out / "cells" / "video+imu+seq" / "predictions.csv")
     assert predictions[0][:5] == ["video", "segment", "keyframe_s", "true_state", "predicted_state"]
     assert len(predictions) - 1 == sum(int(r[2]) for r in _read(out / "cells" / "video+imu+seq" / "per_video.csv")[1:])
