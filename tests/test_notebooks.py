@@ -11,9 +11,9 @@ from tests.conftest import ROOT
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
 
-def test_the_four_notebooks_exist():
+def test_the_five_notebooks_exist():
     assert [p.name for p in NOTEBOOKS] == ["01_assembly_algebra.ipynb", "02_ikea_pipeline.ipynb", "03_custom_factor.ipynb",
-                                           "04_blocks_twin.ipynb"]
+                                           "04_blocks_twin.ipynb", "05_blocks_experiment.ipynb"]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
