@@ -49,7 +49,7 @@ from factorasm.assembly import load_model
 from factorasm.errors import FactorasmError
 from factorasm.executors import Executor
 from factorasm.experiments.blocks_inputs import (BLOCKS_FACTORS, FACTOR_TERMS, RUN_CONFIGS, RUN_KINDS, SIGNED_TERMS,
-                                                 BlocksCorpus, blocks_corpus, check_streams)
+                                                 BlocksCorpus, blocks_corpus)
 from factorasm.experiments.blocks_states import PhysicalActions
 from factorasm.experiments.crossval import fold_groups
 from factorasm.experiments.outputs import load_fold_results, result_record, summary_table
@@ -132,7 +132,6 @@ def run_blocks_crossval(plan: BlocksPlan, out: str | Path, executor: Executor, r
     if model.fingerprint != dataset.model.fingerprint:
         raise BlocksRunError(f"model file {plan.model} describes another assembly than {plan.data}'s model")
     factors = list(model.factor_specs)
-    check_streams(dataset, factors)
     progress(f"reading the evidence of {', '.join(factors)} for the keyframed videos of {plan.data}")
     corpus = blocks_corpus(dataset, factors, plan.runs)
     groups = fold_groups([v.name for v in corpus.videos], plan.folds, plan.fold_seed)

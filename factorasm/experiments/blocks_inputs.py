@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from factorasm.assembly import AssemblyModel, AssemblyState
+from factorasm.assembly import AssemblyState
 from factorasm.data.format.dataset import Dataset, Video
 from factorasm.errors import FactorasmError
 from factorasm.experiments.blocks_states import PhysicalStates, state_indices
@@ -115,8 +115,9 @@ def blocks_corpus(dataset: Dataset, factors: Sequence[str], runs: dict[str, Path
     videos, sequences, ends = keyframed_segments(dataset)
     labelled = list(dict.fromkeys(s for v in videos for s in sequences[v.name]))  # the image runs' states
     candidates = PhysicalStates(dataset.model, labelled)
+    texts = [str(s) for s in labelled]
     for factor in factors:
-        check_run(runs.get(RUN_KINDS[factor]), factor, dataset)
+        check_run(runs.get(RUN_KINDS[factor]), factor, dataset, texts)
     if "imu_connection" in factors:
         audit_out_of_fold(runs["imu"])
     classes = [candidates.index(s) for s in labelled]
@@ -145,9 +146,10 @@ def blocks_corpus(dataset: Dataset, factors: Sequence[str], runs: dict[str, Path
     return BlocksCorpus(candidates, corpus)
 
 
-def check_run(run: Path | None, factor: str, dataset: Dataset) -> dict:
+def check_run(run: Path | None, factor: str, dataset: Dataset, states: Sequence[str]) -> dict:
     """The configuration of the run that holds ``factor``'s evidence, checked to exist and to
-    have read this dataset (and, for the image routes, its labelled states)."""
+    have read this dataset (and, for the image routes, to have scored ``states``: the texts of
+    the keyframed videos' labelled states in the order first seen)."""
     name, command = RUN_CONFIGS[factor]
     if run is None or not (run / name).is_file():
         raise BlocksInputError(f"[factors.{factor}] needs a `factorasm {command}` run of {dataset.root}"
@@ -156,12 +158,9 @@ def check_run(run: Path | None, factor: str, dataset: Dataset) -> dict:
     config = json.loads((run / name).read_text())
     if Path(config.get("data", "")).resolve() != Path(dataset.root).resolve():
         raise BlocksInputError(f"{run / name}: a run of {config.get('data')}, not of {dataset.root}")
-    if RUN_KINDS[factor] == "image":
-        videos, sequences, _ = keyframed_segments(dataset)
-        states = list(dict.fromkeys(str(s) for v in videos for s in sequences[v.name]))
-        if config.get("states") != states:
-            raise BlocksInputError(f"{run / name}: its candidate states are not those of {dataset.root}'s labels; "
-                                   f"run {command} again")
+    if RUN_KINDS[factor] == "image" and config.get("states") != list(states):
+        raise BlocksInputError(f"{run / name}: its candidate states are not those of {dataset.root}'s labels; "
+                               f"run {command} again")
     return config
 
 
@@ -199,7 +198,3 @@ def _imu_terms(run: Path, name: str, ends: Array, segments: int, factor: ImuConn
     np.add.at(summed, segment[inside], scores[inside])
     return summed
 
-
-def model_factors(model: AssemblyModel) -> list[str]:
-    """The factors the model file declares, in its order."""
-    return list(model.factor_specs)

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence, Sized
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -123,7 +123,6 @@ class FittedFusion:
     weights: dict[str, float]
     crf: SemiMarkovCRF | None
     smoothing: float | None = None
-    log_likelihood: float = field(default=float("nan"))
 
     def scores(self, video: SegmentVideo) -> Array:
         """(M, V) the fused segment scores over the columns."""
@@ -161,15 +160,15 @@ def fit_fusion(training: Sequence[SegmentVideo], settings: FusionSettings, start
     scaled = [f / spread[:, None, None] for f in features]
     initial = _initial_theta(settings, spread, start)
     if not settings.sequence_model:
-        theta, value = _fit_independent(scaled, labels, initial, settings)
-        return FittedFusion(columns, _weights(theta, spread, settings), None, None, value)
+        theta = _fit_independent(scaled, labels, initial, settings)
+        return FittedFusion(columns, _weights(theta, spread, settings), None, None)
     counts = [SegmentCounts.of(y, len(columns)) for y in labels]
     smoothing = choose_smoothing(counts, labels, settings.smoothing_grid)
     total = sum(counts[1:], counts[0])
     crossfitted = [(total - own).log_probs(smoothing) for own in counts]
-    theta, w_seq, value = _fit_chain(scaled, labels, crossfitted, initial, settings)
+    theta, w_seq = _fit_chain(scaled, labels, crossfitted, initial, settings)
     crf = _chain(labels, len(columns), smoothing).with_weights(w_seq=w_seq)
-    return FittedFusion(columns, _weights(theta, spread, settings), crf, smoothing, value)
+    return FittedFusion(columns, _weights(theta, spread, settings), crf, smoothing)
 
 
 def fold_columns(training: Sequence[SegmentVideo]) -> NDArray[np.intp]:
@@ -284,7 +283,7 @@ def _term_weights(theta: torch.Tensor, settings: FusionSettings) -> torch.Tensor
 
 
 def _fit_independent(features: Sequence[Array], labels: Sequence[NDArray[np.intp]], initial: Array,
-                     settings: FusionSettings) -> tuple[Array, float]:
+                     settings: FusionSettings) -> Array:
     """``theta`` maximising ``sum_m [x[m, y_m] - logsumexp_s x[m, s]]`` over every training segment."""
     stacked = torch.as_tensor(np.concatenate(features, axis=1))  # (K, sum M, V)
     truth = torch.as_tensor(np.concatenate(labels))
@@ -300,7 +299,7 @@ def _fit_independent(features: Sequence[Array], labels: Sequence[NDArray[np.intp
 
 
 def _fit_chain(features: Sequence[Array], labels: Sequence[NDArray[np.intp]], chains: Sequence[tuple[Array, Array, Array]],
-               initial: Array, settings: FusionSettings) -> tuple[Array, float, float]:
+               initial: Array, settings: FusionSettings) -> tuple[Array, float]:
     """``theta`` and ``w_seq`` maximising the chain's CLL, each video under its own cross-fitted chain."""
     batch = ChainBatch.create([f.shape[1] for f in features], chains)
     padded = np.zeros((len(features), features[0].shape[0], batch.lengths.max(), features[0].shape[2]))
@@ -316,8 +315,8 @@ def _fit_chain(features: Sequence[Array], labels: Sequence[NDArray[np.intp]], ch
         scores = torch.einsum("k,bkmv->bmv", w, padded)
         return w @ path + w_seq * sequence - batch.log_partition(scores, w_seq).sum()
 
-    solved, value = _maximise(theta, objective)
-    return solved[:-1], float(np.exp(solved[-1])), value
+    solved = _maximise(theta, objective)
+    return solved[:-1], float(np.exp(solved[-1]))
 
 
 def _initial_theta(settings: FusionSettings, spread: Array, start: Mapping[str, float] | None) -> Array:
@@ -333,8 +332,8 @@ def _initial_theta(settings: FusionSettings, spread: Array, start: Mapping[str, 
     return np.array(theta, dtype=np.float64)
 
 
-def _maximise(theta: torch.Tensor, objective) -> tuple[Array, float]:  # noqa: ANN001 - a torch closure
-    """L-BFGS (strong Wolfe) on ``-objective()`` from ``theta``; the solution and the objective."""
+def _maximise(theta: torch.Tensor, objective) -> Array:  # noqa: ANN001 - a torch closure
+    """L-BFGS (strong Wolfe) on ``-objective()`` from ``theta``; the solution."""
     optimiser = torch.optim.LBFGS([theta], max_iter=MAX_STEPS, tolerance_change=1e-9, line_search_fn="strong_wolfe")
 
     def closure() -> torch.Tensor:
@@ -344,6 +343,4 @@ def _maximise(theta: torch.Tensor, objective) -> tuple[Array, float]:  # noqa: A
         return loss
 
     optimiser.step(closure)
-    with torch.no_grad():
-        value = float(objective())
-    return theta.detach().numpy().copy(), value
+    return theta.detach().numpy().copy()
