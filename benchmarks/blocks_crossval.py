@@ -8,7 +8,7 @@ evidence of ``imu_run`` and ``image_run`` (a ``train-imu`` and an ``image-assemb
 without cached image scores: the image runs (template scores and, where the model file declares
 the pose graph, the detections) made from scratch into a fresh folder, then the folds, on the
 last executor of ``executors`` (the IMU odds stay cached: ``bench imu --full`` times their
-training). The target is the issue's: the cached 61-fold run in under 10 minutes on 2 cores.
+training); ``cached=False`` skips the cached runs (their figures are another run's). The target is the issue's: the cached 61-fold run in under 10 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 from factorasm.assembly import load_model
 from factorasm.executors import make_executor
@@ -29,35 +31,42 @@ TARGET_S = 600
 
 def bench_blocks_crossval(model_path: str | Path, data: str | Path, imu_run: str | Path, image_run: str | Path,
                           executors: Sequence[tuple[str, int]] = (("local", 1), ("local", 2)),
-                          full: bool = False) -> dict[str, object]:
+                          full: bool = False, cached: bool = True) -> dict[str, object]:
     """The figures of the module docstring as one JSON-ready dict."""
+    if not cached and not full:
+        raise ValueError("nothing to time: the cached runs skipped and no uncached run (full)")
     model_path, data = Path(model_path).resolve(), Path(data).resolve()
     runs = {"imu": Path(imu_run).resolve(), "image": Path(image_run).resolve()}
     result: dict[str, object] = {"benchmark": "blocks crossval", "data": str(data), "model": str(model_path)}
     outcomes = {}
     with tempfile.TemporaryDirectory() as scratch:
-        for kind, workers in executors:
+        for kind, workers in executors if cached else ():
             name = f"{kind}_{workers}_workers"
             start = time.perf_counter()
             with make_executor(kind, workers) as executor:
                 run_blocks_crossval(BlocksPlan(model_path, data, runs), Path(scratch) / name, executor)
             result[f"cached_{name}_s"] = round(time.perf_counter() - start, 2)
             outcomes[name] = _predictions(Path(scratch) / name)
+        if full:
+            result.update(_uncached(model_path, data, runs["imu"], Path(scratch), executors[-1], runs["image"]))
+            outcomes["uncached"] = _predictions(Path(scratch) / "uncached")
+            name = "uncached"
         result["folds"] = len(json.loads((Path(scratch) / name / "config.json").read_text())["folds"])
         result["cells"] = len(json.loads((Path(scratch) / name / "config.json").read_text())["cells"])
         result["summary"] = (Path(scratch) / name / "summary.csv").read_text().splitlines()
-        if full:
-            result.update(_uncached(model_path, data, runs["imu"], Path(scratch), executors[-1]))
     names = list(outcomes)
-    result["identical_across_executors"] = all(outcomes[n] == outcomes[names[0]] for n in names)
+    if len(names) > 1:
+        result["identical_across_executors"] = all(outcomes[n] == outcomes[names[0]] for n in names)
     if "cached_local_1_workers_s" in result and "cached_local_2_workers_s" in result:
         result["speedup_2_local_workers"] = round(result["cached_local_1_workers_s"] / result["cached_local_2_workers_s"], 2)
     result["target_s"] = TARGET_S
     return result
 
 
-def _uncached(model_path: Path, data: Path, imu_run: Path, scratch: Path, executor_spec: tuple[str, int]) -> dict:
-    """The run with the image evidence made from scratch, timed in its two parts."""
+def _uncached(model_path: Path, data: Path, imu_run: Path, scratch: Path, executor_spec: tuple[str, int],
+              cached: Path) -> dict:
+    """The run with the image evidence made from scratch, timed in its two parts, and whether
+    that evidence equals the ``cached`` run's."""
     from factorasm.experiments.blocks_runs import make_input
 
     kind, workers = executor_spec
@@ -72,7 +81,20 @@ def _uncached(model_path: Path, data: Path, imu_run: Path, scratch: Path, execut
                             executor)
         folds = time.perf_counter() - start
     return {f"uncached_{name}_image_evidence_s": round(scoring, 2), f"uncached_{name}_folds_s": round(folds, 2),
-            f"uncached_{name}_s": round(scoring + folds, 2)}
+            f"uncached_{name}_s": round(scoring + folds, 2), "uncached_evidence_equals_cached": _same_evidence(image, cached)}
+
+
+def _same_evidence(made: Path, cached: Path) -> bool:
+    """Whether every score array made afresh equals the cached run's (the scorer is deterministic)."""
+    for path in sorted(made.rglob("*.npz")):
+        twin = cached / path.relative_to(made)
+        if not twin.is_file():
+            return False
+        with np.load(path) as fresh, np.load(twin) as stored:
+            keys = [k for k in fresh.files if k != "seconds"]  # timings differ run to run
+            if any(k not in stored.files or not np.array_equal(fresh[k], stored[k]) for k in keys):
+                return False
+    return True
 
 
 def _predictions(out: Path) -> list:

@@ -64,6 +64,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     bench.add_argument("--full", action="store_true", help="imu: also run the whole 5-fold train-imu and time it; "
                                                            "image: also score the whole dataset and time it; "
                                                            "crossval (blocks): also the run without cached image scores")
+    bench.add_argument("--skip-cached", action="store_true",
+                       help="crossval (blocks) with --full: time the uncached run only (the cached runs' figures are "
+                            "another run's)")
     bench.add_argument("--imu-run", type=Path, default=None, help="crossval (blocks): the train-imu run of --data")
     bench.add_argument("--image-run", type=Path, default=None, help="crossval (blocks): the image-assembly run of --data")
     options.json_option(bench)
@@ -152,7 +155,7 @@ def _bench(args: argparse.Namespace) -> int:
             raise FactorasmError("bench crossval on a blocks model times the run from cached evidence: give --data, "
                                  "--imu-run and --image-run (a blocks dataset, its train-imu and image-assembly runs)")
         result = load_benchmark(benchmarks_root(), "blocks_crossval").bench_blocks_crossval(
-            model, args.data, args.imu_run, args.image_run, full=args.full)
+            model, args.data, args.imu_run, args.image_run, full=args.full, cached=not args.skip_cached)
     elif args.name == "crossval":
         result = bench.bench_crossval(model, args.seed)
     elif args.name == "simulate":

@@ -45,13 +45,15 @@ def _add_crossval(commands: argparse._SubParsersAction) -> None:
     crossval.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     crossval.add_argument("--segments", choices=["known", "joint"], default=None,
                           help="known: ground-truth segments and keyframes (the paper's blocks protocol, the default "
-                               "for a blocks model); joint: joint segmentation of the streams (the chair's)")
+                               "for a blocks model); joint: joint segmentation of the full streams (the chair's; on "
+                               "blocks, the IMU and every stored frame but the keyframes on a 1 s grid)")
     crossval.add_argument("--imu-run", type=Path, default=None, metavar="DIR",
                           help="blocks: a train-imu run of --data holding every video's out-of-fold connection odds "
                                "(default: OUT/inputs/imu, trained if missing)")
     crossval.add_argument("--image-run", type=Path, default=None, metavar="DIR",
                           help="blocks: an image-assembly run of --data holding every keyframe's image scores "
-                               "(default: OUT/inputs/image, scored if missing)")
+                               "(--segments joint: its stream scores, image-assembly --stream) (default: "
+                               "OUT/inputs/image, scored if missing)")
     options.seed_option(crossval)
     crossval.add_argument("--seeds", type=options.seeds, default=(),
                           help="several twin seeds, comma-separated (e.g. 0,1,2,3,4): one run each in OUT/seed_N, "

@@ -31,6 +31,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                            "scorer's, 0.7; above 1: none)")
     rows.add_argument("--route", choices=["template", "pose-graph", "both"], default="both",
                       help="which route scores the states (default: both, and the table comparing them)")
+    rows.add_argument("--stream", action="store_true",
+                      help="also score every stored frame that is not a keyframe (OUT/stream_scores/VIDEO.npz, "
+                           "template registration; the evidence of crossval --segments joint)")
     rows.add_argument("--executor", choices=["local", "dask"], default="local", help="where videos run")
     options.workers_option(rows, default=2, what="videos scored at once (1: one after another in this process)")
     rows.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
@@ -42,11 +45,14 @@ def _image_assembly(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from factorasm.executors import Executor, make_executor
-    from factorasm.experiments.image_assembly import ImagePlan, image_rows, score_images
+    from factorasm.errors import FactorasmError
+    from factorasm.experiments.image_assembly import ImagePlan, image_rows, score_images, score_stream_images
     from factorasm.experiments.pose_graph_route import DetectionPlan, detect_videos, pose_graph_rows, route_table
     from factorasm.experiments.run_folders import claim_folder
     from factorasm.factors.image.scenes import ImageScoreSettings
 
+    if args.stream and args.route == "pose-graph":
+        raise FactorasmError("--stream scores the stream by template registration; pass --route template or both")
     settings = ImageScoreSettings()
     if args.refine_share is not None:
         settings = replace(settings, refine_share=args.refine_share)
@@ -58,6 +64,9 @@ def _image_assembly(args: argparse.Namespace) -> int:
     if args.route in ("pose-graph", "both"):
         runs.append(lambda executor: detect_videos(DetectionPlan(str(args.data), settings), args.out, executor,
                                                    resume=args.resume, progress=options.progress))
+    if args.stream:
+        runs.append(lambda executor: score_stream_images(ImagePlan(str(args.data), settings), args.out, executor,
+                                                         resume=True, progress=options.progress))
     if args.workers == 1 and args.executor == "local":
         for run in runs:
             run(Executor())

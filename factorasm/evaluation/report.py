@@ -55,7 +55,7 @@ def report(out: str | Path) -> str:
         rows = read_table(ablation)
         return f"ablation ({out})\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}\n{_notes(rows)}"
     config = json.loads((out / "config.json").read_text())
-    if config.get("segments") == "known":
+    if "cells" in config:  # a blocks run
         return _blocks_report(out, config)
     per_video = read_table(out / "per_video.csv")
     rows = read_table(summary)
@@ -70,12 +70,16 @@ def report(out: str | Path) -> str:
 
 
 def _blocks_report(out: Path, config: dict) -> str:
-    """A blocks run's results and ablation tables, with the paper's figures (``paper.csv``)."""
+    """A blocks run's results and ablation tables, with the paper's figures (``paper.csv``); a
+    joint run's one table."""
+    joint = config["segments"] == "joint"
+    cut = f"joint segmentation on a {config['bin_s']:g} s grid" if joint else "ground-truth segments"
     head = (f"blocks experiment on {config['data']}: {len(config['folds'])} folds over "
-            f"{sum(len(f) for f in config['folds'])} keyframed videos, ground-truth segments, fusing "
-            f"{', '.join(config['factors'])}")
+            f"{sum(len(f) for f in config['folds'])} keyframed videos, {cut}, fusing {', '.join(config['factors'])}")
     parts = [head]
-    for title, name in (("results", "summary.csv"), ("ablation", "ablation.csv"), ("the paper's figures", "paper.csv")):
+    tables = (("results", "summary.csv"),) if joint else (
+        ("results", "summary.csv"), ("ablation", "ablation.csv"), ("the paper's figures", "paper.csv"))
+    for title, name in tables:
         rows = read_table(out / name)
         parts.append(f"{title}\n\n{text_table(rows)}\n\nMarkdown:\n\n{markdown_table(rows)}")
     return "\n\n".join(parts) + "\n"

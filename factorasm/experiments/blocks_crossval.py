@@ -30,6 +30,14 @@ an executor; a run folder (``OUT``) holds::
                                 the relative improvement in error rate, then the cells beyond the paper
     paper.csv                   the paper's figures of both tables, for comparison
 
+**Joint segmentation** (``segments="joint"``, beyond the paper): the same videos on the full
+streams (:func:`~.blocks_inputs.stream_corpus`: a 1-second grid, the IMU samples and every stored
+frame but the keyframes), each cell of the factors with stream evidence decoded by the
+semi-Markov layer (:mod:`factorasm.pipelines.joint_segments`), metrics over bins. ``summary.csv``
+then lists every cell with accuracy, edit, overlap and F1@50 of the assembly states and the
+action edit (:data:`JOINT_HEADER`); there is no ablation or paper table (the paper has no such
+row), no plots, and ``predictions.csv`` has one row per bin.
+
 The relative improvement of a row is the paper's: ``(100 - e_before) / (100 - e) - 1`` in per
 cent, ``e`` the mean assembly edit score and ``e_before`` that of the row it is compared with (the
 row above it for the paper's rows, named in ``compared with``).
@@ -48,14 +56,15 @@ import numpy as np
 from factorasm.assembly import load_model
 from factorasm.errors import FactorasmError
 from factorasm.executors import Executor
-from factorasm.experiments.blocks_inputs import (BLOCKS_FACTORS, FACTOR_TERMS, RUN_CONFIGS, RUN_KINDS, SIGNED_TERMS,
-                                                 BlocksCorpus, blocks_corpus)
+from factorasm.experiments.blocks_inputs import (BIN_S, BLOCKS_FACTORS, FACTOR_TERMS, JOINT_FACTORS, RUN_CONFIGS,
+                                                 RUN_KINDS, SIGNED_TERMS, BlocksCorpus, blocks_corpus, stream_corpus)
 from factorasm.experiments.blocks_states import PhysicalActions
 from factorasm.experiments.crossval import fold_groups
 from factorasm.experiments.outputs import load_fold_results, result_record, summary_table
 from factorasm.experiments.run_folders import record_run_config
 from factorasm.files import atomic_write, csv_text, library_versions
 from factorasm.pipelines.corpus import cached_dataset
+from factorasm.pipelines.joint_segments import run_joint_fold
 from factorasm.pipelines.known_segments import FusionSettings, run_known_fold
 from factorasm.pipelines.protocol import FoldResult
 from factorasm.text import counted
@@ -70,6 +79,12 @@ RESULT_ROWS = {"VIDEO": "VIDEO + SEQ", "VIDEO + IMU": "VIDEO + IMU + SEQ",
                "VIDEO + IMU + POSE GRAPH": "VIDEO + IMU + POSE GRAPH + SEQ"}
 """Each results row and the cell it reads (the paper's rows decode with the sequence model)."""
 SUMMARY_HEADER = ["name", "Edit Score (assembly)", "Edit Score (action)"]
+JOINT_COLUMNS = {"Accuracy": "Accuracy", "Edit Score": "Edit Score", "Overlap Score": "Overlap Score",
+                 "F1@50": "F1@50 (mean over videos)"}
+"""The joint summary's assembly columns and the column of a cell's own table each reads."""
+JOINT_HEADER = ["name", *(f"{c} (assembly)" for c in JOINT_COLUMNS), "Edit Score (action)"]
+SEGMENTS = ("known", "joint")
+"""How a blocks run cuts the streams (module docstring)."""
 ABLATION_HEADER = ["name", "Edit Score", "Rel. Improvement", "compared with", "Edit Score (action)"]
 
 
@@ -112,7 +127,8 @@ def blocks_cells(factors: Sequence[str]) -> list[Cell]:
 @dataclass(frozen=True)
 class BlocksPlan:
     """A blocks run: the model file, the dataset, the input runs (``{"imu": train-imu folder,
-    "image": image-assembly folder}``), the folds (``"loo"`` or k, drawn by ``fold_seed``)."""
+    "image": image-assembly folder}``), the folds (``"loo"`` or k, drawn by ``fold_seed``), and
+    the ``segments`` (``"known"`` or ``"joint"``)."""
 
     model: Path
     data: Path
@@ -120,6 +136,11 @@ class BlocksPlan:
     folds: str = "loo"
     fold_seed: int | None = None
     plots: bool = True
+    segments: str = "known"
+
+    def __post_init__(self) -> None:
+        if self.segments not in SEGMENTS:
+            raise BlocksRunError(f"--segments {self.segments!r}: a blocks run takes {', '.join(SEGMENTS)}")
 
 
 def run_blocks_crossval(plan: BlocksPlan, out: str | Path, executor: Executor, resume: bool = False,
@@ -132,20 +153,30 @@ def run_blocks_crossval(plan: BlocksPlan, out: str | Path, executor: Executor, r
     if model.fingerprint != dataset.model.fingerprint:
         raise BlocksRunError(f"model file {plan.model} describes another assembly than {plan.data}'s model")
     factors = list(model.factor_specs)
+    if plan.segments == "joint":
+        left_out = [f for f in factors if f not in JOINT_FACTORS]
+        factors = [f for f in factors if f in JOINT_FACTORS]
+        if left_out:
+            progress(f"note: joint segmentation leaves out {', '.join(left_out)} (evidence at keyframes only)")
+        if not factors:
+            raise BlocksRunError(f"model file {plan.model} declares none of {', '.join(JOINT_FACTORS)}, the factors "
+                                 f"joint segmentation fuses")
     progress(f"reading the evidence of {', '.join(factors)} for the keyframed videos of {plan.data}")
-    corpus = blocks_corpus(dataset, factors, plan.runs)
+    corpus = (stream_corpus if plan.segments == "joint" else blocks_corpus)(dataset, factors, plan.runs)
     groups = fold_groups([v.name for v in corpus.videos], plan.folds, plan.fold_seed)
     cells = blocks_cells(factors)
     record_run_config(out, _config(plan, dataset, factors, groups, cells), resume, BlocksRunError)
     start = {f: float(model.factor_specs[f].get("weight", 0)) for f in factors if model.factor_specs[f].get("weight")}
     pending = [(cell, k) for cell in cells for k in range(len(groups)) if not _fold_path(out, cell, k).exists()]
     progress(f"{out}: {counted(len(cells), 'cell')} x {counted(len(groups), 'fold')}, {len(pending)} to run")
-    failures = _run_tasks(corpus, groups, pending, start, executor, out, progress)
+    failures = _run_tasks(corpus, groups, pending, start, plan.segments, executor, out, progress)
     if failures:
         raise BlocksRunError(f"{len(failures)} of {len(cells) * len(groups)} folds failed; the others are in "
                              f"{out / 'cells'} (--resume runs the rest); " + "; ".join(
                                  f"{cell.name} fold {k} ({', '.join(groups[k])}): {error!r}"
                                  for (cell, k), error in failures[:3]))
+    if plan.segments == "joint":
+        return write_joint_tables(out, corpus, cells)
     summary = write_tables(out, corpus, cells)
     if plan.plots:
         write_plots(out, corpus, cells)
@@ -177,7 +208,8 @@ def _config(plan: BlocksPlan, dataset, factors: list[str], groups: list[list[str
                           "config_sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
     return {"model": str(plan.model), "model_fingerprint": dataset.model.fingerprint, "data": str(plan.data),
             "data_manifest_sha256": hashlib.sha256((plan.data / "dataset.json").read_bytes()).hexdigest(),
-            "segments": "known", "factors": {f: dataset.model.factor_specs[f] for f in factors}, "inputs": inputs,
+            "segments": plan.segments, **({"bin_s": BIN_S} if plan.segments == "joint" else {}),
+            "factors": {f: dataset.model.factor_specs[f] for f in factors}, "inputs": inputs,
             "folds": groups, "cells": [c.name for c in cells], "versions": library_versions()}
 
 
@@ -186,11 +218,11 @@ def _fold_path(out: Path, cell: Cell, fold: int) -> Path:
 
 
 def _run_tasks(corpus: BlocksCorpus, groups: list[list[str]], pending: list[tuple[Cell, int]],
-               start: dict[str, float], executor: Executor, out: Path, progress: Progress) -> list:
+               start: dict[str, float], segments: str, executor: Executor, out: Path, progress: Progress) -> list:
     """Run the pending (cell, fold) tasks, writing each fold as it finishes; the failures."""
     from tqdm import tqdm
 
-    tasks = [(corpus, cell.settings(), groups[k], start) for cell, k in pending]  # one corpus: shipped once
+    tasks = [(corpus, cell.settings(), groups[k], start, segments) for cell, k in pending]  # one corpus: shipped once
     failures = []
     for index, result in tqdm(executor.run(_fold_task, tasks), total=len(tasks), desc="blocks folds", unit="fold"):
         cell, fold = pending[index]
@@ -203,12 +235,13 @@ def _run_tasks(corpus: BlocksCorpus, groups: list[list[str]], pending: list[tupl
 
 
 def _fold_task(corpus: BlocksCorpus, settings: FusionSettings, test_names: Sequence[str],
-               start: dict[str, float]) -> list[FoldResult]:
+               start: dict[str, float], segments: str = "known") -> list[FoldResult]:
     """One fold of one cell: its test videos by name, fitted on every other keyframed video."""
     tests = [v for v in corpus.videos if v.name in test_names]
     training = [v for v in corpus.videos if v.name not in test_names]
-    return run_known_fold(tests, training, settings, PhysicalActions(corpus.candidates),
-                          {t: w for t, w in start.items() if t in settings.terms})
+    run = run_joint_fold if segments == "joint" else run_known_fold
+    return run(tests, training, settings, PhysicalActions(corpus.candidates),
+               {t: w for t, w in start.items() if t in settings.terms})
 
 
 def write_tables(out: Path, corpus: BlocksCorpus, cells: Sequence[Cell]) -> list[list[str]]:
@@ -217,21 +250,29 @@ def write_tables(out: Path, corpus: BlocksCorpus, cells: Sequence[Cell]) -> list
     actions = PhysicalActions(corpus.candidates)
     edits: dict[str, tuple[str, str, float]] = {}
     for cell in cells:
-        records = load_fold_results(out / "cells" / cell.folder)
-        table = summary_table(records)
-        atomic_write(out / "cells" / cell.folder / "summary.csv", csv_text(
-            [["name", *table["assembly"]]] + [[row, *table[row].values()] for row in ("assembly", "action")]))
-        _write_cell_records(out / "cells" / cell.folder, records, actions)
+        table = _write_cell(out, cell, actions, ("segment", "keyframe_s"))
         edits[cell.name] = (table["assembly"]["Edit Score"], table["action"]["Edit Score"],
-                            float(np.mean([r["metrics"]["assembly"]["edit"] for r in records])))
-    atomic_write(out / "states.csv", csv_text([["state", "num_joints", "joints"]] + [
-        [str(k), str(len(s.joints)), " ".join(str(j) for j in sorted(s.joints))] for k, s in enumerate(corpus.candidates)]))
+                            float(table["mean assembly edit"]))
+    _write_states(out, corpus)
     summary = [SUMMARY_HEADER] + [[row, *edits[cell][:2]] for row, cell in RESULT_ROWS.items() if cell in edits]
     atomic_write(out / "summary.csv", csv_text(summary))
     atomic_write(out / "ablation.csv", csv_text(ablation_rows(edits)))
     atomic_write(out / "paper.csv", csv_text([["table", *SUMMARY_HEADER[:2], SUMMARY_HEADER[2]]]
                                              + [["results", name, *values] for name, values in PAPER_RESULTS.items()]
                                              + [["ablation", name, value, ""] for name, value in PAPER_ABLATION.items()]))
+    return summary
+
+
+def write_joint_tables(out: Path, corpus: BlocksCorpus, cells: Sequence[Cell]) -> list[list[str]]:
+    """Each cell's files, ``states.csv`` and the joint ``summary.csv`` (module docstring); its rows."""
+    actions = PhysicalActions(corpus.candidates)
+    summary = [JOINT_HEADER]
+    for cell in cells:
+        table = _write_cell(out, cell, actions, ("bin", "time_s"))
+        summary.append([cell.name, *(table["assembly"][c] for c in JOINT_COLUMNS.values()),
+                        table["action"]["Edit Score"]])
+    _write_states(out, corpus)
+    atomic_write(out / "summary.csv", csv_text(summary))
     return summary
 
 
@@ -255,11 +296,30 @@ def _without_last(name: str, edits: dict) -> str | None:
     return before if len(parts) > 1 and before in edits else None
 
 
-def _write_cell_records(folder: Path, records: Sequence[dict], actions: PhysicalActions) -> None:
-    """``per_video.csv`` and ``predictions.csv`` of one cell."""
-    lines = [["video", "fold", "segments", "out_of_vocabulary", "vocabulary_size", "assembly_edit", "action_edit",
+def _write_cell(out: Path, cell: Cell, actions: PhysicalActions, unit: tuple[str, str]) -> dict:
+    """One cell's ``summary.csv``, ``per_video.csv`` and ``predictions.csv`` from its finished
+    folds; its summary table with the unrounded ``"mean assembly edit"``."""
+    folder = out / "cells" / cell.folder
+    records = load_fold_results(folder)
+    table = summary_table(records)
+    atomic_write(folder / "summary.csv", csv_text(
+        [["name", *table["assembly"]]] + [[row, *table[row].values()] for row in ("assembly", "action")]))
+    _write_cell_records(folder, records, actions, unit)
+    return {**table, "mean assembly edit": np.mean([r["metrics"]["assembly"]["edit"] for r in records])}
+
+
+def _write_states(out: Path, corpus: BlocksCorpus) -> None:
+    atomic_write(out / "states.csv", csv_text([["state", "num_joints", "joints"]] + [
+        [str(k), str(len(s.joints)), " ".join(str(j) for j in sorted(s.joints))] for k, s in enumerate(corpus.candidates)]))
+
+
+def _write_cell_records(folder: Path, records: Sequence[dict], actions: PhysicalActions, unit: tuple[str, str]) -> None:
+    """``per_video.csv`` and ``predictions.csv`` of one cell; ``unit``: what a row of the
+    predictions is (``"segment"`` or ``"bin"``) and its time column."""
+    row, time_column = unit
+    lines = [["video", "fold", f"{row}s", "out_of_vocabulary", "vocabulary_size", "assembly_edit", "action_edit",
               "assembly_accuracy", "parameters"]]
-    rows = [["video", "segment", "keyframe_s", "true_state", "predicted_state", "true_action", "predicted_action"]]
+    rows = [["video", row, time_column, "true_state", "predicted_state", "true_action", "predicted_action"]]
     for r in records:
         lines.append([r["video"], str(r["fold"]), str(len(r["truth"])), f"{r['out_of_vocabulary']:.4f}",
                       str(r["vocabulary_size"]), f"{r['metrics']['assembly']['edit']:.2f}",

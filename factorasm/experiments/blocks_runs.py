@@ -5,7 +5,8 @@ the cached default blocks twin of ``seed`` (:func:`~factorasm.twins.cached_block
 generated once). The evidence of each declared factor comes from the runs given (``imu_run``, a
 ``train-imu`` folder; ``image_run``, an ``image-assembly`` folder) or, where none is given, from
 ``OUT/inputs/imu`` and ``OUT/inputs/image``, run here with the model file's recipe and default
-settings (on the same executor; ``resume`` finishes them as it finishes the folds). Then
+settings (on the same executor; ``resume`` finishes them as it finishes the folds; for
+``segments="joint"`` the image run scores the stream). Then
 :func:`~factorasm.experiments.blocks_crossval.run_blocks_crossval`.
 """
 
@@ -17,7 +18,7 @@ from pathlib import Path
 from factorasm.assembly import AssemblyModel, load_model
 from factorasm.errors import FactorasmError
 from factorasm.executors import Executor
-from factorasm.experiments.blocks_crossval import BlocksPlan, run_blocks_crossval
+from factorasm.experiments.blocks_crossval import SEGMENTS, BlocksPlan, run_blocks_crossval
 from factorasm.experiments.blocks_inputs import RUN_KINDS
 from factorasm.experiments.run_folders import claim_folder
 
@@ -27,8 +28,6 @@ BLOCKS_CALIBRATION_SEEDS = (2,)
 under ``benchmarks/results/``); figures on it are not held out."""
 IMU_FOLDS = 5
 """Folds of the IMU classifier's cross-validation (the paper's), where the dataset has as many videos."""
-SEGMENTS = ("known",)
-"""How a blocks run cuts the streams: ``known``, the paper's ground-truth segments and keyframes."""
 
 
 STREAM_FACTORS = ("imu_connection", "template_registration")
@@ -59,16 +58,19 @@ def blocks_crossval(model_path: Path, data: Path | None, out: Path, *, folds: st
     for kind in sorted({RUN_KINDS[f] for f in model.factor_specs if f in RUN_KINDS}):
         if runs[kind] is None:
             runs[kind] = out / "inputs" / kind
-            make_input(kind, model, data, runs[kind], executor, resume or runs[kind].exists(), progress)
+            make_input(kind, model, data, runs[kind], executor, resume or runs[kind].exists(), progress,
+                       stream=segments == "joint")
     plan = BlocksPlan(model_path, data, {k: Path(v).resolve() for k, v in runs.items() if v is not None}, folds, fold_seed,
-                      plots)
+                      plots, segments)
     run_blocks_crossval(plan, out, executor, resume, progress)
     return out
 
 
 def make_input(kind: str, model: AssemblyModel, data: Path, out: Path, executor: Executor, resume: bool,
-                progress: Progress) -> None:
-    """Run (or finish) the ``train-imu`` or ``image-assembly`` run a declared factor needs."""
+               progress: Progress, stream: bool = False) -> None:
+    """Run (or finish) the ``train-imu`` or ``image-assembly`` run a declared factor needs; with
+    ``stream`` (joint segmentation) the image run scores the stream instead of the keyframes and
+    the pose-graph route is not run."""
     if kind == "imu":
         from factorasm.experiments.imu_connections import recipe_plan, train_imu
 
@@ -78,8 +80,13 @@ def make_input(kind: str, model: AssemblyModel, data: Path, out: Path, executor:
         progress(f"training the IMU connection classifier ({folds} folds over every video) into {out}")
         train_imu(recipe_plan(model, data, folds=folds), out, executor, resume=resume, progress=progress)
         return
-    from factorasm.experiments.image_assembly import ImagePlan, score_images
+    from factorasm.experiments.image_assembly import ImagePlan, score_images, score_stream_images
 
+    if stream:
+        if "template_registration" in model.factor_specs:
+            progress(f"scoring every stored frame but the keyframes for every candidate state into {out}")
+            score_stream_images(ImagePlan(str(data)), out, executor, resume=resume, progress=progress)
+        return
     if "template_registration" in model.factor_specs:
         progress(f"scoring every keyframe for every candidate state into {out}")
         score_images(ImagePlan(str(data)), out, executor, resume=resume, progress=progress)

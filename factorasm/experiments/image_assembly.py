@@ -7,6 +7,10 @@ one pass serves every fold, each fold then reading its own vocabulary's columns)
 one task on an executor (this process, local processes, Dask): :class:`~factorasm.factors.image.scenes.ImageScorer`
 scores its keyframes and the parent writes ``image_scores/VIDEO.npz`` as each finishes; a failed
 video is reported after the others, and ``resume`` keeps what is written.
+:func:`score_stream_images` scores each video's stream (every stored frame that is not a
+keyframe, :meth:`~factorasm.factors.image.scenes.ImageScorer.score_stream`) the same way into
+``stream_scores/VIDEO.npz`` of the same run (the same configuration): the evidence of joint
+segmentation, which must not see the keyframes.
 
 **Rows** (:func:`image_rows`): the paper's protocol and the selection figures of
 :mod:`.state_selection` (leave one video out, ground-truth segments and keyframes, no sequence
@@ -42,7 +46,7 @@ from factorasm.experiments.run_folders import record_run_config
 from factorasm.experiments.state_selection import hidden_by_hands, selection_figures
 from factorasm.factors.image import ImageCamera, render
 from factorasm.factors.image.registration import ResidualWeights, SearchSettings, base_pose
-from factorasm.factors.image.scenes import ImageScorer, ImageScoreSettings, VideoImageScores
+from factorasm.factors.image.scenes import ImageScorer, ImageScoreSettings, StreamImageScores, VideoImageScores
 from factorasm.factors.image.templates import component_key, state_key
 from factorasm.factors.imu.connections import labelled_intervals
 from factorasm.files import atomic_write, csv_text, library_versions
@@ -73,27 +77,36 @@ def settings_from_config(recorded: dict) -> ImageScoreSettings:
     return ImageScoreSettings(ResidualWeights(**recorded["weights"]), SearchSettings(**search), **rest)
 
 
-def keyframed_vocabulary(dataset: Dataset) -> tuple[list, dict[str, list[AssemblyState]], list[AssemblyState]]:
-    """The keyframed videos, each one's per-segment true states, and every state among them in
-    the order first seen. A dataset without keyframed videos is an :class:`ImageRunError`."""
+def keyframed_vocabulary(dataset: Dataset, stream: bool = False
+                         ) -> tuple[list, dict[str, list[AssemblyState]], list[AssemblyState]]:
+    """The videos a run scores, each one's per-segment true states, and every state among them
+    in the order first seen: the keyframed videos, or with ``stream`` where no video has
+    keyframes, every labelled video with RGB-D frames (joint segmentation needs no keyframes).
+    Keyframes not one per segment, or no video to score, are an :class:`ImageRunError`."""
     videos = [v for v in dataset.videos if v.keyframes]
+    if not videos and stream:
+        videos = [v for v in dataset.videos if v.labelled and v.rgbd is not None]
     if not videos:
-        raise ImageRunError(f"{dataset.root}: no video has keyframes; the image factor scores keyframes")
+        raise ImageRunError(f"{dataset.root}: no video has keyframes (keyframes.csv): the keyframe scores and "
+                            f"--segments known need one keyframe per labelled segment (--segments joint and "
+                            f"image-assembly --stream need none)" if not stream else
+                            f"{dataset.root}: no labelled video has RGB-D frames to score")
     sequences = {v.name: labelled_intervals(v.labels, dataset.model, str(v.folder / "labels.csv"))[0] for v in videos}
     for video in videos:
-        if len(video.keyframes) != len(sequences[video.name]):
-            raise ImageRunError(f"{video.folder / 'keyframes.csv'}: {len(video.keyframes)} keyframes for "
-                                f"{len(sequences[video.name])} segments of the labels; one keyframe per segment")
+        if video.keyframes and sorted(k.segment for k in video.keyframes) != list(range(len(sequences[video.name]))):
+            raise ImageRunError(f"{video.folder / 'keyframes.csv'}: keyframes of segments "
+                                f"{sorted(k.segment for k in video.keyframes)}, the labels have "
+                                f"{len(sequences[video.name])} segments; one keyframe per segment")
     states = list(dict.fromkeys(s for v in videos for s in sequences[v.name]))
     return videos, sequences, states
 
 
 @lru_cache(maxsize=2)
-def _prepared(data: str, settings: ImageScoreSettings) -> tuple[dict[str, object], ImageScorer]:
-    """The keyframed videos by name and the scorer, once per process (loading a dataset checks
+def _prepared(data: str, settings: ImageScoreSettings, stream: bool = False) -> tuple[dict[str, object], ImageScorer]:
+    """The videos scored by name and the scorer, once per process (loading a dataset checks
     every file of it, which takes longer than scoring a short video)."""
     dataset = load_dataset(data)
-    videos, _, states = keyframed_vocabulary(dataset)
+    videos, _, states = keyframed_vocabulary(dataset, stream)
     return {v.name: v for v in videos}, ImageScorer(dataset.model, dataset.rgbd, states, settings)
 
 
@@ -101,6 +114,12 @@ def score_video_task(data: str, name: str, settings: ImageScoreSettings) -> Vide
     """One video's scores (a task: the dataset and the scorer are built once per worker process)."""
     videos, scorer = _prepared(data, settings)
     return scorer.score_video(videos[name])
+
+
+def score_stream_task(data: str, name: str, settings: ImageScoreSettings) -> StreamImageScores:
+    """One video's stream scores (a task, as :func:`score_video_task`)."""
+    videos, scorer = _prepared(data, settings, True)
+    return scorer.score_stream(videos[name])
 
 
 def write_arrays(path: Path, arrays: dict[str, object]) -> None:
@@ -118,8 +137,8 @@ def write_arrays(path: Path, arrays: dict[str, object]) -> None:
 
 def run_per_video(data: str, run: Path, folder: str, config: Callable[[AssemblyModel], dict[str, object]], what: str,
                   task, extra: object, executor: Executor, resume: bool,  # noqa: ANN001 - a task function
-                  progress=lambda message: None) -> Path:  # noqa: ANN001 - a message callback
-    """Run ``task(data, name, extra)`` for every keyframed video of ``data`` not yet in
+                  progress=lambda message: None, stream: bool = False) -> Path:  # noqa: ANN001 - a message callback
+    """Run ``task(data, name, extra)`` for every video of :func:`keyframed_vocabulary` (with ``stream``) not yet in
     ``run/folder/`` on ``executor``, writing each result's arrays to ``run/folder/NAME.npz`` as it
     finishes, and return that folder. ``run/config.json`` records ``config(model)`` and the
     candidate states (another configuration is refused, ``resume`` keeps what is written). The
@@ -127,7 +146,7 @@ def run_per_video(data: str, run: Path, folder: str, config: Callable[[AssemblyM
     dataset = load_dataset(data)
     if dataset.rgbd is None:
         raise ImageRunError(f"{data}: the manifest declares no RGB-D camera; the image factor needs frames")
-    videos, _, states = keyframed_vocabulary(dataset)
+    videos, _, states = keyframed_vocabulary(dataset, stream)
     record_run_config(run, {**config(dataset.model), "states": [str(s) for s in states]}, resume, ImageRunError, what)
     target = run / folder
     pending = [v.name for v in videos if not (target / f"{v.name}.npz").is_file()]
@@ -154,6 +173,15 @@ def score_images(plan: ImagePlan, out: str | Path, executor: Executor | None = N
     returns that folder."""
     return run_per_video(str(plan.data), Path(out), "image_scores", lambda model: plan.config(), "an image scoring run",
                          score_video_task, plan.settings, executor or Executor(), resume, progress)
+
+
+def score_stream_images(plan: ImagePlan, out: str | Path, executor: Executor | None = None, resume: bool = False,
+                        progress=lambda message: None) -> Path:  # noqa: ANN001 - a message callback
+    """Score every keyframed video's stream into ``out/stream_scores/`` (module docstring);
+    returns that folder."""
+    return run_per_video(str(plan.data), Path(out), "stream_scores", lambda model: plan.config(),
+                         "a stream scoring run", score_stream_task, plan.settings, executor or Executor(), resume,
+                         progress, stream=True)
 
 
 def rotation_error_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], symmetric_turn: float) -> float:

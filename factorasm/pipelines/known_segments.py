@@ -70,6 +70,14 @@ class ActionLabels(Protocol):
     def frame_labels(self, state_labels: NDArray[np.intp]) -> NDArray[np.int64]: ...
 
 
+class LabelledVideo(Protocol):
+    """A test video as :func:`fold_results` reads it: ``name``, ``truth`` (N,) and ``times`` (N,)."""
+
+    name: str
+    truth: NDArray[np.intp]
+    times: Array
+
+
 @dataclass(frozen=True)
 class SegmentVideo:
     """A video cut at its known segments: ``truth`` (M,) candidate indices, ``features``
@@ -236,18 +244,25 @@ def run_known_fold(tests: Sequence[SegmentVideo], training: Sequence[SegmentVide
     Each result's ``w_obs`` is 1 (the term weights are in its ``parameters``)."""
     began = time.perf_counter()
     fitted = fit_fusion(training, settings, start)
-    seconds = time.perf_counter() - began
+    return fold_results(tests, fitted.decode, fitted.columns, fitted.parameters(), actions,
+                        time.perf_counter() - began)
+
+
+def fold_results(tests: Sequence[LabelledVideo], decode, columns: NDArray[np.intp],  # noqa: ANN001 - video -> labels
+                 parameters: dict[str, float], actions: ActionLabels, fit_seconds: float) -> list[FoldResult]:
+    """Each test video decoded by ``decode`` (its labels over ``truth``'s positions), scored
+    against its truth, with the fold's vocabulary ``columns`` and fitted ``parameters``."""
     inside = np.zeros(len(actions.states), dtype=bool)
-    inside[fitted.columns] = True
+    inside[columns] = True
     results = []
     for test in tests:
         clock = time.perf_counter()
-        predicted = fitted.decode(test)
+        predicted = decode(test)
         results.append(FoldResult(
             video=test.name, predicted=predicted, truth=test.truth, times=test.times,
             metrics=assembly_and_action_report(predicted, test.truth, actions),
-            out_of_vocabulary=float(np.mean(~inside[test.truth])), vocabulary_size=len(fitted.columns),
-            parameters=fitted.parameters(), w_obs=1.0, seconds=seconds + time.perf_counter() - clock))
+            out_of_vocabulary=float(np.mean(~inside[test.truth])), vocabulary_size=len(columns),
+            parameters=parameters, w_obs=1.0, seconds=fit_seconds + time.perf_counter() - clock))
     return results
 
 

@@ -15,8 +15,12 @@ import pytest
 from factorasm.assembly import AssemblyState, Joint, StateVocabulary, load_model
 from factorasm.assembly.modelfile import resolve_model_path
 from factorasm.errors import FactorasmError
-from factorasm.experiments.blocks_crossval import PAPER_ABLATION, ablation_rows
-from factorasm.experiments.blocks_inputs import BlocksInputError
+from factorasm.executors import Executor
+from factorasm.data.format.dataset import load_dataset
+from factorasm.evaluation.report import report
+from factorasm.experiments.blocks_crossval import JOINT_HEADER, PAPER_ABLATION, ablation_rows
+from factorasm.experiments.blocks_inputs import BIN_S, BlocksInputError
+from factorasm.experiments.image_assembly import ImageRunError, keyframed_vocabulary
 from factorasm.experiments.blocks_states import PhysicalActions, PhysicalStates
 from factorasm.experiments.crossval_runs import crossval
 from factorasm.factors.imu.features import FeatureSpec
@@ -34,7 +38,7 @@ def _read(path) -> list[list[str]]:
 def inputs(tmp_path_factory):
     """A three-video keyframed twin, a tiny train-imu run and an image run over it, and a copy of
     the blocks model file without the pose-graph factor (a user's edited model file)."""
-    from factorasm.experiments.image_assembly import ImagePlan, score_images
+    from factorasm.experiments.image_assembly import ImagePlan, score_images, score_stream_images
     from factorasm.experiments.imu_connections import ImuPlan, train_imu
     from factorasm.experiments.simulate import simulate_twin
     from factorasm.factors.image.scenes import ImageScoreSettings
@@ -46,6 +50,7 @@ def inputs(tmp_path_factory):
                       tcn={"channels": [4, 4], "kernel_size": 5, "dropout": 0.0},
                       training={"epochs": 2, "pairs_per_epoch": 3, "validation_pairs": 4}), root / "imu", plots=False)
     score_images(ImagePlan(str(root / "twin"), ImageScoreSettings(refine_share=0.9)), root / "image")
+    score_stream_images(ImagePlan(str(root / "twin"), ImageScoreSettings(refine_share=0.9)), root / "image", resume=True)
     text = resolve_model_path("duplo_blocks").read_text()
     model = root / "blocks_two_factors.toml"
     model.write_text(text[:text.index("[factors.pose_graph]")])
@@ -54,7 +59,8 @@ def inputs(tmp_path_factory):
 
 def _run(inputs, out, **options):
     root, model = inputs
-    return crossval(model, root / "twin", out, imu_run=root / "imu", image_run=root / "image", **options)
+    runs = {"imu_run": root / "imu", "image_run": root / "image", **options}
+    return crossval(model, root / "twin", out, **runs)
 
 
 def test_the_run_writes_the_papers_two_tables_from_its_cells(inputs, tmp_path) -> None:
@@ -97,6 +103,83 @@ def test_without_runs_the_command_makes_the_evidence_into_the_run_folder(inputs,
     config = json.loads((out / "config.json").read_text())
     assert config["inputs"]["imu_connection"]["run"] == str((out / "inputs" / "imu").resolve())
     assert [row[0] for row in _read(out / "summary.csv")[1:]] == ["VIDEO", "VIDEO + IMU"]
+
+
+def test_joint_segmentation_decodes_the_full_streams_into_its_own_table(inputs, tmp_path) -> None:
+    root, _ = inputs
+    out = _run(inputs, tmp_path / "run", segments="joint").out
+    summary = _read(out / "summary.csv")
+    assert summary[0] == JOINT_HEADER
+    assert [row[0] for row in summary[1:]] == ["IMU", "VIDEO", "VIDEO + IMU", "IMU + SEQ", "VIDEO + SEQ",
+                                               "VIDEO + IMU + SEQ"]
+    assert not (out / "ablation.csv").exists()
+    config = json.loads((out / "config.json").read_text())
+    assert config["segments"] == "joint" and config["bin_s"] == BIN_S
+    dataset = load_dataset(root / "twin")
+    predictions = _read(out / "cells" / "video+imu+seq" / "predictions.csv")
+    assert predictions[0][:5] == ["video", "bin", "time_s", "true_state", "predicted_state"]
+    for video in dataset.videos:
+        rows = [r for r in predictions[1:] if r[0] == video.name]
+        stream = np.load(root / "image" / "stream_scores" / f"{video.name}.npz")
+        odds = np.load(root / "imu" / "log_odds" / f"{video.name}.npz")
+        last = max(stream["timestamps"].max(), odds["times"].max())
+        assert len(rows) == int(last // BIN_S) + 1  # every bin to the end of the streams
+        assert float(rows[-1][2]) == pytest.approx((len(rows) - 0.5) * BIN_S)
+    accuracy = [np.mean([r[3] == r[4] for r in predictions[1:] if r[0] == v.name]) for v in dataset.videos]
+    assert summary[-1][1].startswith(f"{100 * np.mean(accuracy):.1f}+/-")  # the table is the predictions'
+    assert "joint segmentation on a 1 s grid" in report(out)
+    messages: list[str] = []  # the shipped model declares the pose graph too, which scores keyframes only
+    full = crossval("duplo_blocks", root / "twin", tmp_path / "full", imu_run=root / "imu", image_run=root / "image",
+                    segments="joint", progress=messages.append).out
+    assert any("joint segmentation leaves out pose_graph" in m for m in messages)
+    assert set(json.loads((full / "config.json").read_text())["factors"]) == {"imu_connection", "template_registration"}
+    assert (full / "summary.csv").read_text() == (out / "summary.csv").read_text()
+    without = tmp_path / "no_stream"
+    shutil.copytree(root / "image", without, ignore=shutil.ignore_patterns("stream_scores"))
+    with pytest.raises(BlocksInputError, match=r"no stream image scores .*image-assembly --stream"):
+        _run(inputs, tmp_path / "b", segments="joint", image_run=without)
+
+
+def test_the_stream_is_every_stored_frame_but_the_keyframes_and_needs_no_keyframes(inputs, tmp_path) -> None:
+    root, _ = inputs
+    dataset = load_dataset(root / "twin")
+    for video in dataset.videos:
+        stored = np.load(root / "image" / "stream_scores" / f"{video.name}.npz")
+        marked = {k.timestamp for k in video.keyframes}
+        assert marked <= set(video.rgbd.timestamps.tolist())  # control: the keyframes are stored frames
+        assert stored["timestamps"].tolist() == [t for t in video.rgbd.timestamps.tolist() if t not in marked]
+    bare = tmp_path / "bare"
+    shutil.copytree(root / "twin", bare)
+    for keyframes in bare.glob("*/keyframes.csv"):
+        keyframes.unlink()
+    unmarked = load_dataset(bare)
+    assert [v.name for v in keyframed_vocabulary(unmarked, stream=True)[0]] == [v.name for v in dataset.videos]
+    with pytest.raises(ImageRunError, match="no video has keyframes"):
+        keyframed_vocabulary(unmarked)
+
+
+def test_the_bench_times_the_uncached_run_and_checks_its_evidence_against_the_cache(inputs, tmp_path) -> None:
+    from benchmarks.blocks_crossval import _same_evidence, bench_blocks_crossval
+    from factorasm.experiments.blocks_runs import make_input
+
+    root, model = inputs
+    default = tmp_path / "default_image"  # the settings the uncached run uses
+    make_input("image", load_model(model), root / "twin", default, Executor(), False, lambda message: None)
+    result = bench_blocks_crossval(model, root / "twin", root / "imu", default, executors=(("local", 1),), full=True,
+                                   cached=False)
+    assert result["uncached_evidence_equals_cached"] is True and result["folds"] == 3
+    assert result["uncached_local_1_workers_s"] >= result["uncached_local_1_workers_folds_s"] > 0
+    assert not any(key.startswith("cached_") for key in result) and "identical_across_executors" not in result
+    changed = tmp_path / "changed"  # control: one score off in a copy of the cache
+    shutil.copytree(default, changed)
+    path = sorted((changed / "image_scores").glob("*.npz"))[0]
+    with np.load(path) as stored:
+        arrays = {k: stored[k] for k in stored.files}
+    arrays["scores"][0, 0] += 1.0
+    np.savez(path, **arrays)
+    assert _same_evidence(default, changed) is False and _same_evidence(default, default) is True
+    with pytest.raises(ValueError, match="nothing to time"):
+        bench_blocks_crossval(model, root / "twin", root / "imu", default, cached=False)
 
 
 def test_resume_runs_only_the_missing_folds_and_gives_the_same_tables(inputs, tmp_path) -> None:

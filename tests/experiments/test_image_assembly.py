@@ -124,6 +124,15 @@ def test_the_image_assembly_command_scores_and_prints_the_row(twin, tmp_path, ca
     assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1", "--refine-share", "2",
                  "--route", "template", "--resume", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["video_only_edit"] == printed["video_only_edit"]
+    # --stream adds the stream's scores to the same run; the pose-graph route alone has none
+    assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1", "--refine-share", "2",
+                 "--route", "pose-graph", "--stream", "--resume"]) == 2
+    assert "--route template or both" in capsys.readouterr().err
+    assert main(["image-assembly", str(twin), "--out", str(out), "--workers", "1", "--refine-share", "2",
+                 "--route", "template", "--stream", "--resume", "--json"]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in (out / "stream_scores").glob("*.npz")) == sorted(
+        p.name for p in (out / "image_scores").glob("*.npz"))
 
 
 def test_both_routes_print_and_the_comparison_table_holds_each(twin, tmp_path, capsys) -> None:

@@ -5,11 +5,16 @@ the per-block detections (:class:`~.detections.BlockDetector`). Each keyframe ta
 frame nearest its timestamp. The basket and anything else that stays put is found once per
 video (:func:`~.views.static_mask`, on every ``static_stride``-th stored frame, at the coarse
 scale, repeated at the fine one).
+
+**The stream** (:meth:`KeyframeReader.stream`): joint segmentation reads every stored frame that
+is not a keyframe (:func:`stream_frames`). Keyframes are annotation (someone who knew the
+segments picked the frame that shows each state best), so neither the frames scored nor the
+static mask may use them there.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,8 +51,8 @@ def palette_of(model: AssemblyModel) -> tuple[Array, dict[str, int]]:
 
 @dataclass(frozen=True)
 class Keyframe:
-    """One keyframe's ``index`` in the video's keyframes, its ``segment``, the stored ``frame``
-    it reads, its ``coarse`` and ``fine`` views and the coarse view's colour ``patches``."""
+    """One keyframe's ``index`` in the video's keyframes (or a stream frame's in the stream),
+    its ``segment`` (-1 for a stream frame), the stored ``frame`` it reads, its ``coarse`` and ``fine`` views and the coarse view's colour ``patches``."""
 
     index: int
     segment: int
@@ -70,10 +75,11 @@ class KeyframeReader:
         self.palette, self.part_palette = palette_of(model)
         self.brick_hues = sorted({colour_hue(c) for c in model.part_colors.values()})
 
-    def static_masks(self, video) -> dict[int, NDArray[np.bool_]]:  # noqa: ANN001 - a dataset Video
+    def static_masks(self, video, stored: Sequence[int] | None = None) -> dict[int, NDArray[np.bool_]]:  # noqa: ANN001
         """The video's static mask (:func:`~.views.static_mask` on every ``static_stride``-th
-        stored frame) at the coarse scale and, repeated, at the fine one; by scale."""
-        stored = range(0, len(video.rgbd.frames), self.static_stride)
+        of the ``stored`` frames, default all) at the coarse scale and, repeated, at the fine
+        one; by scale."""
+        stored = list(range(len(video.rgbd.frames)) if stored is None else stored)[::self.static_stride]
         try:
             coarse = static_mask(self.coarse, [video.rgbd.depth_m(i) for i in stored], self.static_share)
         except ImageGeometryError as error:
@@ -94,9 +100,32 @@ class KeyframeReader:
         """Keyframe ``k`` of ``video`` with the video's :meth:`static_masks` ``static``."""
         keyframe = video.keyframes[k]
         frame = int(np.argmin(np.abs(np.asarray(video.rgbd.timestamps, dtype=np.float64) - keyframe.timestamp)))
-        where = f"{video.name} keyframe {keyframe.segment} (stored frame {frame})"
+        return self.view(video, k, keyframe.segment, frame, static,
+                         f"{video.name} keyframe {keyframe.segment} (stored frame {frame})")
+
+    def stream(self, video) -> Iterator[Keyframe]:  # noqa: ANN001 - a dataset Video
+        """Every stored frame of ``video`` that is not a keyframe (:func:`stream_frames`), in
+        order, with the static mask of those frames alone; ``segment`` is -1 (not known)."""
+        if video.rgbd is None:
+            raise ImageGeometryError(f"video {video.name!r} has no RGB-D frames to score")
+        frames = stream_frames(video)
+        if not frames:
+            raise ImageGeometryError(f"video {video.name!r}: every stored frame is a keyframe; the stream has none")
+        static = self.static_masks(video, frames)
+        for index, frame in enumerate(frames):
+            yield self.view(video, index, -1, frame, static, f"{video.name} stored frame {frame}")
+
+    def view(self, video, index: int, segment: int, frame: int, static: dict[int, NDArray[np.bool_]],  # noqa: ANN001
+             where: str) -> Keyframe:
+        """Stored frame ``frame`` of ``video`` read at both scales (``where`` names it in errors)."""
         rgb, depth = video.rgbd.rgb(frame), video.rgbd.depth_m(frame)
         coarse = prepare_view(self.coarse, rgb, depth, self.brick_hues, static[self.coarse.scale], where)
         fine = coarse if self.search.fine_scale == self.search.coarse_scale else \
             prepare_view(self.fine, rgb, depth, self.brick_hues, static[self.fine.scale], where)
-        return Keyframe(k, keyframe.segment, frame, coarse, fine, colour_patches(coarse, self.palette))
+        return Keyframe(index, segment, frame, coarse, fine, colour_patches(coarse, self.palette))
+
+
+def stream_frames(video) -> list[int]:  # noqa: ANN001 - a dataset Video
+    """The stored frames (indices into ``video.rgbd``) whose timestamp is no keyframe's."""
+    marked = {k.timestamp for k in video.keyframes}
+    return [i for i, stamp in enumerate(video.rgbd.timestamps) if stamp not in marked]

@@ -20,12 +20,15 @@ Every score is the cost of one pose at the fine scale, so screened and refined s
 comparable; refinement only raises a score. Frames are read by :class:`~.keyframes.KeyframeReader`
 (the static mask once per video); each component's floor is found once too, at the first
 keyframe: the out-of-view cost depends on the camera, not on the frame.
+
+:meth:`ImageScorer.score_stream` scores the same way every stored frame that is not a keyframe
+(the input of joint segmentation), each warm-started from the stream frame before it.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -34,7 +37,7 @@ from numpy.typing import NDArray
 from factorasm.assembly import AssemblyModel, AssemblyState
 from factorasm.data.format.manifest import RGBDSettings
 from factorasm.factors.image.bricks import ImageGeometryError, brick_shapes
-from factorasm.factors.image.keyframes import KeyframeReader
+from factorasm.factors.image.keyframes import Keyframe, KeyframeReader, stream_frames
 from factorasm.factors.image.registration import (Registration, ResidualWeights, SearchSettings, floor_cost,
                                                   ideal_score, register)
 from factorasm.factors.image.templates import ComponentKey, ComponentTemplate, component_key, component_template
@@ -81,6 +84,20 @@ class VideoImageScores:
     seconds: Array
 
 
+@dataclass(frozen=True)
+class StreamImageScores:
+    """One video's stream scores: per stream frame (F,) the stored ``frames`` and their
+    ``timestamps`` (seconds), ``scores`` (F, S) of the scorer's states, per (frame, component)
+    (F, C) ``refined`` and ``floor``, and ``seconds`` (F,) the time each frame took."""
+
+    frames: NDArray[np.int64]
+    timestamps: Array
+    scores: Array
+    refined: NDArray[np.bool_]
+    floor: NDArray[np.bool_]
+    seconds: Array
+
+
 class ImageScorer:
     """Scores ``states`` (the candidate states) in a video's keyframes (module docstring)."""
 
@@ -113,45 +130,75 @@ class ImageScorer:
     def score_video(self, video) -> VideoImageScores:  # noqa: ANN001 - a dataset Video
         """Every keyframe of ``video`` (a :class:`~factorasm.data.format.dataset.Video` with RGB-D
         frames and keyframes) scored for every candidate state."""
-        settings, search = self.settings, self.settings.search
-        count, components = len(video.keyframes), len(self.templates)
-        params = np.zeros((count, components, 6))
-        scores = np.zeros((count, components))
-        refined = np.zeros((count, components), dtype=bool)
-        floor = np.zeros((count, components), dtype=bool)
-        seconds, frames = np.zeros(count), np.zeros(count, dtype=np.int64)
-        tables = np.zeros((count, 4, 4))
+        views = _Registered.run(self, self.reader.keyframes(video), len(video.keyframes))
+        segments = np.array([keyframe.segment for keyframe in video.keyframes], dtype=np.int64)
+        return VideoImageScores(segments, views.frames, views.state_scores(self.state_components), views.params,
+                                views.scores, views.refined, views.floor, views.tables, views.seconds)
+
+    def score_stream(self, video) -> StreamImageScores:  # noqa: ANN001 - a dataset Video
+        """Every stored frame of ``video`` that is not a keyframe (:meth:`~.keyframes.KeyframeReader.stream`)
+        scored for every candidate state, each warm-started from the frame before."""
+        frames = stream_frames(video)
+        views = _Registered.run(self, self.reader.stream(video), len(frames))
+        return StreamImageScores(views.frames, np.asarray(video.rgbd.timestamps, dtype=np.float64)[views.frames],
+                                 views.state_scores(self.state_components), views.refined, views.floor,
+                                 views.seconds)
+
+
+@dataclass
+class _Registered:
+    """Per view (K,) and component (K, C): the registrations of a run of views (the arrays of
+    :class:`VideoImageScores`)."""
+
+    frames: NDArray[np.int64]
+    params: Array
+    scores: Array
+    refined: NDArray[np.bool_]
+    floor: NDArray[np.bool_]
+    tables: Array
+    seconds: Array
+
+    @classmethod
+    def run(cls, scorer: ImageScorer, views: Iterable[Keyframe], count: int) -> _Registered:
+        """Every component registered to each of ``count`` ``views`` in order (module
+        docstring: screening, then refinement), warm-started from the view before."""
+        settings, search = scorer.settings, scorer.settings.search
+        components = len(scorer.templates)
+        out = cls(np.zeros(count, dtype=np.int64), np.zeros((count, components, 6)), np.zeros((count, components)),
+                  np.zeros((count, components), dtype=bool), np.zeros((count, components), dtype=bool),
+                  np.zeros((count, 4, 4)), np.zeros(count))
         previous: list[Registration | None] = [None] * components
         floors: list[float] = []
         started = time.perf_counter()
-        for view in self.reader.keyframes(video):
+        for view in views:
             k, coarse, fine, patches = view.index, view.coarse, view.fine, view.patches
-            frames[k], tables[k] = view.frame, fine.T_camera_table
+            out.frames[k], out.tables[k] = view.frame, fine.T_camera_table
             if not floors:
-                floors = [floor_cost(fine, template, settings.weights, search.spacing_m) for template in self.templates]
+                floors = [floor_cost(fine, template, settings.weights, search.spacing_m) for template in scorer.templates]
             found = []
-            for c, template in enumerate(self.templates):
-                warm = _warm(previous[c])
-                found.append(register(coarse, fine, template, self.part_colours[c], patches, settings.weights, search,
-                                      warm, refine=False, floor=floors[c]))
+            for c, template in enumerate(scorer.templates):
+                found.append(register(coarse, fine, template, scorer.part_colours[c], patches, settings.weights,
+                                      search, _warm(previous[c]), refine=False, floor=floors[c]))
             for c, screened in enumerate(found):
                 if screened.floor or screened.score <= 0 or screened.score < settings.refine_share * ideal_score(
-                        fine, self.templates[c], screened.T_table_base, settings.weights, search.spacing_m):
+                        fine, scorer.templates[c], screened.T_table_base, settings.weights, search.spacing_m):
                     continue
                 warm = [screened.params, *_warm(previous[c])]
-                better = register(coarse, fine, self.templates[c], self.part_colours[c], (), settings.weights, search,
-                                  warm, refine=True, floor=floors[c])
+                better = register(coarse, fine, scorer.templates[c], scorer.part_colours[c], (), settings.weights,
+                                  search, warm, refine=True, floor=floors[c])
                 found[c] = better if better.score >= screened.score else replace(screened, refined=True)
             for c, registration in enumerate(found):
-                params[k, c], scores[k, c] = registration.params, registration.score
-                refined[k, c], floor[k, c] = registration.refined, registration.floor
+                out.params[k, c], out.scores[k, c] = registration.params, registration.score
+                out.refined[k, c], out.floor[k, c] = registration.refined, registration.floor
             previous = list(found)
-            seconds[k] = time.perf_counter() - started
+            out.seconds[k] = time.perf_counter() - started
             started = time.perf_counter()
-        state_scores = np.array([[scores[k, mine].sum() for mine in self.state_components] for k in range(count)])
-        segments = np.array([keyframe.segment for keyframe in video.keyframes], dtype=np.int64)
-        return VideoImageScores(segments, frames, state_scores.reshape(count, len(self.states)), params, scores,
-                                refined, floor, tables, seconds)
+        return out
+
+    def state_scores(self, state_components: list[list[int]]) -> Array:
+        """(K, S): each state's score, the sum of its components'."""
+        return np.array([[self.scores[k, mine].sum() for mine in state_components]
+                         for k in range(len(self.frames))]).reshape(len(self.frames), len(state_components))
 
 
 def _warm(previous: Registration | None) -> list[Array]:
