@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from factorasm.errors import FactorasmError
-from factorasm.executors import make_executor
+from factorasm.executors import WORKER_THREADS, make_executor
 
 SCRIPT = """
 import os, sys, time
@@ -62,6 +62,24 @@ def test_a_workers_own_exception_reaches_the_caller():
         results = dict(executor.run(_raise_value_error, [(0,), (1,)]))
     assert all(isinstance(r, ValueError) for r in results.values())
     assert str(results[1]) == "task 1 failed on purpose"
+
+
+def _thread_settings() -> dict[str, str | None]:
+    import numpy as np
+
+    np.ones((4, 4)) @ np.ones((4, 4))  # BLAS loaded in the worker
+    return {name: os.environ.get(name) for name in WORKER_THREADS}
+
+
+def test_local_workers_start_with_one_blas_thread_unless_the_user_set_one(monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")  # the user's choice is kept
+    with make_executor("local", 2) as executor:
+        seen = [settings for _, settings in executor.run(_thread_settings, [(), ()])]
+    assert seen == [{"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "3"}] * 2
+    assert "OMP_NUM_THREADS" not in os.environ and "OPENBLAS_NUM_THREADS" not in os.environ  # the parent's restored
+    assert os.environ["MKL_NUM_THREADS"] == "3"
 
 
 def test_workers_do_not_outlive_a_killed_parent(tmp_path):

@@ -286,3 +286,15 @@ def test_the_readme_blocks_tables_are_the_recorded_runs():
     for row, first, second in zip(ablation[0][1:], table[0][1:], table[1][1:]):
         assert row[1:5] == [first[1].replace("+/-", " ± "), first[2], second[1].replace("+/-", " ± "), second[2]]
         assert row[7] == first[3]
+
+
+def test_the_readme_joint_blocks_table_is_the_recorded_run():
+    """The joint-segmentation table is seed 0's joint_seed0/summary.csv of
+    benchmarks/results/blocks_crossval, to the digit."""
+    text = (ROOT / "README.md").read_text()
+    tables = [t for t in markdown_tables(text) if t[0][0] == "joint, seed 0"]
+    assert len(tables) == 1
+    with (ROOT / "benchmarks" / "results" / "blocks_crossval" / "joint_seed0" / "summary.csv").open(newline="") as handle:
+        recorded = list(csv.reader(handle))
+    assert tables[0][0][1:] == recorded[0][1:]
+    assert tables[0][1:] == [[cell.replace("+/-", " ± ") for cell in row] for row in recorded[1:]]

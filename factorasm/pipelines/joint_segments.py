@@ -164,7 +164,7 @@ def fit_duration_weight(crf: SemiMarkovCRF, scores: Sequence[Array], labels: Seq
         w = float(np.exp(log_w))
         return -(base + w * duration - float(np.sum(crf.with_weights(w_dur=w).log_partition(batch, lengths))))
 
-    found = minimize_scalar(loss, bounds=tuple(np.log(bounds)), method="bounded", options={"xatol": 1e-3})
+    found = minimize_scalar(loss, bounds=tuple(np.log(bounds)), method="bounded", options={"xatol": 5e-3})
     return float(np.exp(found.x))
 
 
