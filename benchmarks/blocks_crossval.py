@@ -6,9 +6,11 @@ executor of ``executors``, side by side in one process, into fresh folders, from
 evidence of ``imu_run`` and ``image_run`` (a ``train-imu`` and an ``image-assembly`` run of
 ``data``); and whether every executor gave the same predictions. With ``full``, also the run
 without cached image scores: the image runs (template scores and, where the model file declares
-the pose graph, the detections) made from scratch into a fresh folder, then the folds, on the
-last executor of ``executors`` (the IMU odds stay cached: ``bench imu --full`` times their
-training); ``cached=False`` skips the cached runs (their figures are another run's). The target is the issue's: the cached 61-fold run in under 10 minutes on 2 cores.
+the pose graph, the detections) made from scratch into a fresh folder, then the folds, on
+``uncached_workers`` local workers (default: the last of ``executors``; the IMU odds stay
+cached: ``bench imu --full`` times their training); ``cached=False`` skips the cached runs
+(their figures are another run's). The target is the issue's: the cached 61-fold run in under
+10 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ TARGET_S = 600
 
 def bench_blocks_crossval(model_path: str | Path, data: str | Path, imu_run: str | Path, image_run: str | Path,
                           executors: Sequence[tuple[str, int]] = (("local", 1), ("local", 2)),
-                          full: bool = False, cached: bool = True) -> dict[str, object]:
+                          full: bool = False, cached: bool = True,
+                          uncached_workers: int | None = None) -> dict[str, object]:
     """The figures of the module docstring as one JSON-ready dict."""
     if not cached and not full:
         raise ValueError("nothing to time: the cached runs skipped and no uncached run (full)")
@@ -48,7 +51,8 @@ def bench_blocks_crossval(model_path: str | Path, data: str | Path, imu_run: str
             result[f"cached_{name}_s"] = round(time.perf_counter() - start, 2)
             outcomes[name] = _predictions(Path(scratch) / name)
         if full:
-            result.update(_uncached(model_path, data, runs["imu"], Path(scratch), executors[-1], runs["image"]))
+            spec = executors[-1] if uncached_workers is None else ("local", uncached_workers)
+            result.update(_uncached(model_path, data, runs["imu"], Path(scratch), spec, runs["image"]))
             outcomes["uncached"] = _predictions(Path(scratch) / "uncached")
             name = "uncached"
         result["folds"] = len(json.loads((Path(scratch) / name / "config.json").read_text())["folds"])
@@ -84,15 +88,20 @@ def _uncached(model_path: Path, data: Path, imu_run: Path, scratch: Path, execut
             f"uncached_{name}_s": round(scoring + folds, 2), "uncached_evidence_equals_cached": _same_evidence(image, cached)}
 
 
+TIMINGS = ("seconds", "pose_graph_s")
+"""Arrays of the stored evidence that are timings (they differ run to run)."""
+
+
 def _same_evidence(made: Path, cached: Path) -> bool:
-    """Whether every score array made afresh equals the cached run's (the scorer is deterministic)."""
+    """Whether every array made afresh, but the :data:`TIMINGS`, equals the cached run's (the
+    scorers are deterministic), NaN equal to NaN (unseen parts' covariances)."""
     for path in sorted(made.rglob("*.npz")):
         twin = cached / path.relative_to(made)
         if not twin.is_file():
             return False
         with np.load(path) as fresh, np.load(twin) as stored:
-            keys = [k for k in fresh.files if k != "seconds"]  # timings differ run to run
-            if any(k not in stored.files or not np.array_equal(fresh[k], stored[k]) for k in keys):
+            keys = [k for k in fresh.files if k not in TIMINGS]
+            if any(k not in stored.files or not np.array_equal(fresh[k], stored[k], equal_nan=True) for k in keys):
                 return False
     return True
 

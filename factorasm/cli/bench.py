@@ -57,7 +57,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     bench.add_argument("--videos", type=int, default=None,
                        help="simulate: videos to generate (default: the default twin's 145)")
     options.workers_option(bench, what="simulate: generating processes; imu --full: folds trained at once; "
-                                        "image --full: videos scored at once")
+                                        "image --full: videos scored at once; crossval (blocks) --full: the "
+                                        "uncached run's local workers")
     bench.add_argument("--data", type=Path, default=None,
                        help="imu, image: a blocks dataset folder (default: the cached default twin of --seed); "
                             "crossval (blocks): the dataset the cached runs read")
@@ -155,7 +156,8 @@ def _bench(args: argparse.Namespace) -> int:
             raise FactorasmError("bench crossval on a blocks model times the run from cached evidence: give --data, "
                                  "--imu-run and --image-run (a blocks dataset, its train-imu and image-assembly runs)")
         result = load_benchmark(benchmarks_root(), "blocks_crossval").bench_blocks_crossval(
-            model, args.data, args.imu_run, args.image_run, full=args.full, cached=not args.skip_cached)
+            model, args.data, args.imu_run, args.image_run, full=args.full, cached=not args.skip_cached,
+            uncached_workers=args.workers)
     elif args.name == "crossval":
         result = bench.bench_crossval(model, args.seed)
     elif args.name == "simulate":

@@ -178,6 +178,11 @@ def test_the_bench_times_the_uncached_run_and_checks_its_evidence_against_the_ca
     arrays["scores"][0, 0] += 1.0
     np.savez(path, **arrays)
     assert _same_evidence(default, changed) is False and _same_evidence(default, default) is True
+    for folder, timing in ((tmp_path / "a", 1.0), (tmp_path / "b", 2.0)):  # NaN equals NaN; timings are not evidence
+        (folder / "pose_graph" / "detections").mkdir(parents=True)
+        np.savez(folder / "pose_graph" / "detections" / "v.npz", covariance=np.array([np.nan, 1.0]),
+                 pose_graph_s=np.array([timing]), observed=np.array([True, False]))
+    assert _same_evidence(tmp_path / "a", tmp_path / "b") is True
     with pytest.raises(ValueError, match="nothing to time"):
         bench_blocks_crossval(model, root / "twin", root / "imu", default, cached=False)
 
