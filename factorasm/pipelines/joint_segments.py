@@ -46,7 +46,7 @@ from factorasm.pipelines.known_segments import (ActionLabels, FittedFusion, Fusi
                                                 fold_results)
 from factorasm.pipelines.protocol import FoldResult
 from factorasm.segmental import SemiMarkovCRF
-from factorasm.segmental.durations import family_pmf
+from factorasm.segmental.durations import fit_duration_log_prob
 from factorasm.segmental.segments import labels_to_segments
 from factorasm.segmental.transitions import Transitions
 
@@ -127,8 +127,7 @@ def fit_joint(training: Sequence[StreamVideo], settings: FusionSettings,
     bound = 2 * int(max(d.max() for d in lengths))
     family, smoothing = choose_durations(lengths, bound)
     pooled = np.concatenate(lengths)
-    pmf = (len(pooled) * family_pmf(family, pooled, bound) + smoothing) / (len(pooled) + smoothing * bound)
-    table = np.broadcast_to(np.log(pmf), (size, bound)).copy()
+    table = np.broadcast_to(pooled_duration_log_prob(pooled, bound, family, smoothing), (size, bound)).copy()
     if fusion.crf is not None:
         chain = fusion.crf
         transitions, first, last, w_seq = chain.transitions, chain.start, chain.end, chain.w_seq
@@ -178,12 +177,16 @@ def choose_durations(lengths: Sequence[NDArray[np.int64]], bound: int,
         total = 0.0
         for n, own in enumerate(lengths):
             others = np.concatenate([d for m, d in enumerate(lengths) if m != n]) if len(lengths) > 1 else own
-            pmf = (len(others) * family_pmf(family, others, bound) + smoothing) / (len(others) + smoothing * bound)
-            with np.errstate(divide="ignore"):
-                total += float(np.log(pmf[own - 1]).sum())
+            total += float(pooled_duration_log_prob(others, bound, family, smoothing)[own - 1].sum())
         if total > best:
             best, chosen = total, (family, smoothing)
     return chosen
+
+
+def pooled_duration_log_prob(lengths: NDArray[np.int64], bound: int, family: str, smoothing: float) -> Array:
+    """(bound,) ``log p(d)``, d = 1..bound, of one distribution fitted to all ``lengths``
+    (:func:`~factorasm.segmental.durations.fit_duration_log_prob` for a single state)."""
+    return fit_duration_log_prob([lengths], [bound], family, smoothing)[0]
 
 
 def run_joint_fold(tests: Sequence[StreamVideo], training: Sequence[StreamVideo], settings: FusionSettings,
