@@ -1,14 +1,19 @@
 """``factorasm bench decode``: semi-Markov inference, the plain DP and torch-struct side by side.
 
-Three comparisons, each timed warm (one untimed call, then the best and the median of
+Four comparisons, each timed warm (one untimed call, then the best and the median of
 ``repeats`` interleaved calls, :mod:`benchmarks.timing`):
 
 * ``library``: :class:`factorasm.segmental.SemiMarkovCRF` Viterbi (``decode``) and log-partition
   at T x S x D (default 10,000 x 300 x 300) with dense or sparse (``successors`` per state)
-  transitions, uniform durations or an (S, D) duration table, and the peak memory
+  transitions, uniform durations or an (S, D) log-normal duration table fitted
+  (:func:`~factorasm.segmental.fit_duration_log_prob`) to segment lengths drawn per state, and the peak memory
   ``tracemalloc`` sees (numpy included) in one more, untimed call, also as a multiple of one
   (T, S) float64 table; ``batch``: one batched log-partition call against a loop of single ones.
-* ``reference``: the plain O(T·D·S²) dynamic program (:mod:`benchmarks.reference_dp`) against
+* ``standard``: the standard plain recursion (:func:`benchmarks.reference_dp.standard_dp`,
+  O(T·S² + T·D·S), O(T·E + T·D·S) over sparse edges; vectorised numpy) on the same problems as
+  ``library``, in the same run (warmed up on the first 500 frames), both answers checked
+  against the library's; ``standard_over_ours_*`` is the ratio the README reports.
+* ``reference``: the textbook O(T·D·S²) dynamic program, kept as an oracle (:mod:`benchmarks.reference_dp`) against
   the library on :func:`benchmarks.peer.peer_problem` at each (T, S, D) of ``reference_sizes``
   and of the peer's sizes, with uniform durations (``"durations": "uniform"``) and with a
   random (S, D) duration table (``"table"``): both are exact, so log Z and the Viterbi score
@@ -36,9 +41,9 @@ from typing import Any
 import numpy as np
 
 from benchmarks.peer import peer_problem, time_torch_struct
-from benchmarks.reference_dp import reference_dp
+from benchmarks.reference_dp import reference_dp, standard_dp
 from benchmarks.timing import Timing, interleaved, rounded
-from factorasm.segmental import SemiMarkovCRF, Transitions
+from factorasm.segmental import SemiMarkovCRF, Transitions, fit_duration_log_prob
 
 PEER_STATES, PEER_DURATION = 10, 30
 """The peer's problem size besides T (torch-struct's chart grows as (D S)^2 per position)."""
@@ -60,6 +65,7 @@ def bench_decode(
         "table_bytes_T_by_S_float64": num_frames * num_states * 8,
     }
     result["library"] = _bench_library(cases, scores, repeats)
+    result["standard"] = _bench_standard(cases, scores, repeats, result["library"])
     result["batch"] = _bench_batch(cases["sparse"], scores, batch, repeats)
     peer = _bench_peer(peer_sizes, peer_timeout_s, seed, repeats)
     sizes = list(dict.fromkeys([*map(tuple, reference_sizes),
@@ -70,7 +76,9 @@ def bench_decode(
         record.update(_peer_ratios(record, by_size[(record["T"], PEER_STATES, PEER_DURATION)], seed))
     result["peer"] = peer
     result["ratios"] = {
-        "reference.*.reference_over_ours_*": "plain O(T D S^2) numpy DP time / library time, same model, same "
+        "standard.*.standard_over_ours_*": "standard O(T S^2 + T D S) numpy recursion time / library time, same "
+                                           "problem, same answers",
+        "reference.*.reference_over_ours_*": "textbook O(T D S^2) numpy DP time / library time, same model, same "
                                              "answers: what the library's recursion saves",
         "peer.completed.*.torch_struct_over_reference_*": "torch-struct (CPU, log-depth scan) time / plain DP "
                                                           "time on the same problem",
@@ -82,8 +90,9 @@ def bench_decode(
 def library_cases(num_states: int, max_duration: int, successors: int,
                   rng: np.random.Generator) -> dict[str, SemiMarkovCRF]:
     """``dense`` (uniform over the other states), ``sparse`` (``successors`` random successors
-    per state, uniform) with uniform durations up to D, and ``sparse_durations`` with a random
-    (S, D) duration table; zero start and end priors."""
+    per state, uniform) with uniform durations up to D, and ``sparse_durations`` with an (S, D)
+    log-normal table fitted to 40 lengths per state, drawn from a negative binomial of a random
+    mean in [5, D/2]; zero start and end priors."""
     dense = np.full((num_states, num_states), -np.log(num_states - 1))
     np.fill_diagonal(dense, -np.inf)
     src = np.repeat(np.arange(num_states), successors)
@@ -92,7 +101,10 @@ def library_cases(num_states: int, max_duration: int, successors: int,
     ])
     sparse = Transitions.sparse(num_states, src, dst, np.full(src.size, -np.log(successors)))
     zeros = np.zeros(num_states)
-    durations = np.log(rng.dirichlet(np.ones(max_duration), size=num_states))
+    means = rng.uniform(5, max(6, max_duration / 2), size=num_states)
+    lengths = [1 + rng.negative_binomial(4, 4 / (4 + mean - 1), size=40) for mean in means]
+    durations = fit_duration_log_prob([np.minimum(d, max_duration) for d in lengths], np.full(num_states, max_duration),
+                                      "lognormal", 0.1)
     return {
         "dense": SemiMarkovCRF(Transitions.dense(dense), zeros, zeros, max_duration),
         "sparse": SemiMarkovCRF(sparse, zeros, zeros, max_duration),
@@ -118,6 +130,29 @@ def _bench_library(cases: dict[str, SemiMarkovCRF], scores: np.ndarray, repeats:
         out[name][f"{method}_s"] = _figures(timings[key])
         out[name][f"{method}_peak_mb"] = round(peak / 2**20, 1)
         out[name][f"{method}_peak_over_TxS_table"] = round(peak / table, 2)
+    return out
+
+
+def _bench_standard(cases: dict[str, SemiMarkovCRF], scores: np.ndarray, repeats: int,
+                    library: dict[str, dict[str, object]]) -> dict[str, object]:
+    """The standard recursion on each library case: times, agreement with the library (log Z,
+    Viterbi score and segmentation) and the ratios to the library's times of ``library``."""
+    out: dict[str, object] = {}
+    head = scores[:500]
+    for name, crf in cases.items():
+        timings, values = interleaved(
+            {"log_partition": lambda c=crf: standard_dp(c, scores, "log"), "decode": lambda c=crf: standard_dp(c, scores, "max")},
+            repeats, warm_up={"log_partition": lambda c=crf: standard_dp(c, head, "log"),
+                              "decode": lambda c=crf: standard_dp(c, head, "max")})
+        ours = crf.decode_segments(scores)
+        out[name] = {
+            "log_partition_s": _figures(timings["log_partition"]), "decode_s": _figures(timings["decode"]),
+            "log_partition_abs_difference": abs(values["log_partition"].value - float(crf.log_partition(scores))),
+            "viterbi_score_abs_difference": abs(values["decode"].value - crf.score(scores, ours)),
+            "same_segmentation": values["decode"].segments == ours,
+            **{f"standard_over_ours_{method}": rounded(timings[method].best / library[name][f"{method}_s"]["best"], 3)
+               for method in ("log_partition", "decode")},
+        }
     return out
 
 

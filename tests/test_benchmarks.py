@@ -1,6 +1,7 @@
 """The benchmarks beside the library (benchmarks/): their references are right, their runs small.
 
-The plain O(T D S^2) dynamic program must equal the library (and enumeration); the
+The plain dynamic programs (the textbook O(T D S^2) one and the standard O(T S^2 + T D S) one)
+must equal the library and enumeration; the
 one-Pose3-per-component GTSAM formulation must use GTSAM's conventions as its docstring states
 and give the fast path's log-evidence; the benchmark runs measure what they say on tiny sizes;
 and no benchmark touches a library cache.
@@ -15,7 +16,7 @@ from hypothesis import given
 
 from benchmarks.component_graphs import ComponentGraphScorer, transported_covariance
 from benchmarks.identify import identification_report, rank_outcomes
-from benchmarks.reference_dp import reference_dp
+from benchmarks.reference_dp import reference_dp, standard_dp
 from benchmarks.score import bench_score
 from benchmarks.symmetry import bench_symmetry
 from benchmarks.timing import interleaved
@@ -33,10 +34,11 @@ CHAIR = ROOT / "models" / "ikea_chair.toml"
 
 
 # ------------------------------------------------------------------- the plain DP reference
-@given(problems())
-def test_the_plain_dp_equals_the_library_and_enumeration(problem):
+@pytest.mark.parametrize("plain_dp", [reference_dp, standard_dp])
+@given(problem=problems())
+def test_the_plain_dp_equals_the_library_and_enumeration(plain_dp, problem):
     crf, scores = problem
-    log_z, viterbi = reference_dp(crf, scores, "log"), reference_dp(crf, scores, "max")
+    log_z, viterbi = plain_dp(crf, scores, "log"), plain_dp(crf, scores, "max")
     values = np.array([crf.score(scores, s) for s in all_labellings(crf, scores.shape[0])])
     if not np.isfinite(values).any():
         assert np.isneginf(log_z.value) and np.isneginf(viterbi.value) and viterbi.segments is None
@@ -48,7 +50,8 @@ def test_the_plain_dp_equals_the_library_and_enumeration(problem):
     assert viterbi.value == pytest.approx(crf.score(scores, crf.decode_segments(scores)), abs=1e-9)
 
 
-def test_the_plain_dp_equals_the_library_on_random_problems_beyond_enumeration():
+@pytest.mark.parametrize("plain_dp", [reference_dp, standard_dp])
+def test_the_plain_dp_equals_the_library_on_random_problems_beyond_enumeration(plain_dp):
     rng = np.random.default_rng(4)
     for trial in range(12):
         num_states, num_frames = int(rng.integers(2, 7)), int(rng.integers(20, 60))
@@ -61,8 +64,8 @@ def test_the_plain_dp_equals_the_library_on_random_problems_beyond_enumeration()
         crf = SemiMarkovCRF(transitions, rng.normal(size=num_states), rng.normal(size=num_states), max_duration,
                             durations, w_obs=rng.uniform(0.5, 2), w_seq=rng.uniform(0.5, 2), w_dur=rng.uniform(0.5, 2))
         scores = rng.normal(size=(num_frames, num_states))
-        assert reference_dp(crf, scores, "log").value == pytest.approx(crf.log_partition(scores), abs=1e-9)
-        viterbi = reference_dp(crf, scores, "max")
+        assert plain_dp(crf, scores, "log").value == pytest.approx(crf.log_partition(scores), abs=1e-9)
+        viterbi = plain_dp(crf, scores, "max")
         assert viterbi.segments == crf.decode_segments(scores)  # continuous scores: no ties
         assert viterbi.value == pytest.approx(crf.score(scores, viterbi.segments), abs=1e-9)
 

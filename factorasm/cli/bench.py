@@ -19,7 +19,7 @@ from factorasm.errors import FactorasmError
 
 BENCHMARKS = {
     "symmetry": "canonical keys and look-ups, cold and warm",
-    "decode": "semi-Markov inference beside the plain O(T D S^2) DP and torch-struct",
+    "decode": "semi-Markov inference beside the standard O(T S^2 + T D S) recursion, the textbook O(T D S^2) DP and torch-struct",
     "score": "the pose-graph fast path against one-Pose3-per-component GTSAM and the per-part GTSAM graphs on "
              "the chair twin",
     "identify": "how often each factor ranks a twin frame's true state first",

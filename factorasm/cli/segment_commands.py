@@ -39,14 +39,27 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                          help="class left out of edit and F1 (default: NA for ikea-asm, none otherwise)")
     _settings_options(segment)
     options.folds_option(segment)
+    segment.add_argument("--fold-seed", type=int, default=0, metavar="N",
+                         help="k folds: the seed that deals the sorted video names into folds (default %(default)s); "
+                              "the folds never depend on the order the videos are listed in")
     methods = options.Library("factorasm.experiments.segmentation", "DEFAULT_METHODS")
     segment.add_argument("--methods", type=options.names, default=methods,
-                         help="comma-separated, of argmax, hmm, semi-markov and true-boundaries (a diagnostic that "
-                              "reads the test labels' boundaries; default %(default)s)")
+                         help="comma-separated, of the ladder argmax, hmm, hmm-blocks (the HMM on the segmenter's "
+                              "blocks and bias), semi-markov-uniform, semi-markov, and true-boundaries (a diagnostic "
+                              "that reads the test labels' boundaries; default %(default)s)")
+    segment.add_argument("--select", action="append", default=[], metavar="NAME=V1,V2,...",
+                         help="choose this setting per fold by nested cross-validation on the fold's training "
+                              "videos (repeatable; every combination is tried): downsample, durations, learn_bias "
+                              "(true,false), transition_smoothing, duration_smoothing")
+    segment.add_argument("--select-folds", type=int, default=3, metavar="K",
+                         help="inner folds of --select (default %(default)s)")
     options.workers_option(segment)
     options.out_option(segment, "results folder (default runs/segment/DATA-CLASSIFIER)")
     options.folder_rule_options(segment, resume=True)
-    segment.add_argument("--no-plots", action="store_true", help="skip the timeline PNGs")
+    segment.add_argument("--no-plots", action="store_true", help="skip the timeline and reliability PNGs")
+    segment.add_argument("--no-marginals", action="store_true",
+                         help="do not write marginals/METHOD/VIDEO.npy (the per-frame posteriors; float32, "
+                              "4 bytes per frame and class and method)")
     segment.add_argument("--save", type=Path, default=None,
                          help="fit on every labelled video and save the segmenter to this folder (no cross-validation)")
     segment.add_argument("--pipeline", type=Path, default=None,
@@ -91,8 +104,8 @@ def _segment(args: argparse.Namespace) -> int:
     if args.resume and (args.save is not None or args.pipeline is not None):
         raise FactorasmError("--resume finishes a cross-validation run; --save and --pipeline start afresh")
     if args.pipeline is not None and args.background is not None:
-        raise FactorasmError("--background is the segmenter's (chosen when it was fitted); "
-                             "leave it out with --pipeline")
+        _check_background(args.pipeline, args.background)
+        args.background = None  # the segmenter's, which it equals
     dataset = read_scored_dataset(args.data, args.format, args.classifier, args.scores, args.background)
     if args.pipeline is not None:
         from factorasm.experiments.segment_runs import apply_saved_segmenter
@@ -110,11 +123,28 @@ def _segment(args: argparse.Namespace) -> int:
         from factorasm.executors import make_executor
         from factorasm.experiments.segment_runs import segment_crossval
 
+        from factorasm.pipelines.selection import parse_grid
+
+        selection = parse_grid(args.select, args.select_folds) if args.select else None
         with make_executor("local", args.workers) as executor:
             run = segment_crossval(dataset, args.out, _settings(args), args.folds, args.methods, executor,
-                                   args.overwrite, args.resume, not args.no_plots, options.progress)
+                                   args.overwrite, args.resume, not args.no_plots, options.progress, args.fold_seed,
+                                   not args.no_marginals, selection)
         print("\n".join(run.lines()))
     return 0
+
+
+def _check_background(pipeline: Path, background: str) -> None:
+    """``--background`` with ``--pipeline``: allowed where it names the segmenter's own background
+    class (chosen when it was fitted), else a :class:`~factorasm.errors.FactorasmError` naming both."""
+    from factorasm.errors import FactorasmError
+    from factorasm.pipelines.segmenter import load_segmenter
+
+    segmenter = load_segmenter(pipeline)
+    own = None if segmenter.background is None else segmenter.labels[segmenter.background]
+    if background != own:
+        raise FactorasmError(f"--background {background}: the segmenter in {pipeline} was fitted with background "
+                             f"{own if own is not None else 'none'}; it is fixed at fitting (leave --background out)")
 
 
 def _settings(args: argparse.Namespace):  # -> SegmenterSettings

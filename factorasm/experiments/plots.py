@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from factorasm.assembly.labels import state_sequence
 from factorasm.data.format.dataset import Dataset, Video
+from factorasm.evaluation.calibration import ReliabilityBins
 from factorasm.text import counted
 from factorasm.segmental.segments import labels_to_segments
 
@@ -110,6 +111,30 @@ def plot_confusion(truths: Sequence[NDArray[np.intp]], predictions: Sequence[NDA
     axis.set_ylabel("true state")
     figure.colorbar(image, ax=axis, fraction=0.046, label="share of the true state's frames")
     axis.set_title(f"confusion over {counted(len(truth), 'frame')}", fontsize=9)
+    return _save(figure, out)
+
+
+def plot_reliability(methods: Mapping[str, tuple[ReliabilityBins, ReliabilityBins]], out: str | Path,
+                     title: str = "") -> Path:
+    """Write a PNG of reliability diagrams, one panel per method of ``methods`` (name: bins
+    before and after the temperature): each bin's accuracy against its mean confidence, the
+    diagonal being perfect calibration, with the ECE of each in the legend
+    (:mod:`factorasm.evaluation.calibration`)."""
+    pyplot = _pyplot()
+    figure, axes = pyplot.subplots(1, len(methods), figsize=(2.9 * len(methods) + 0.4, 3.2), squeeze=False)
+    for axis, (method, (before, after)) in zip(axes[0], methods.items()):
+        axis.plot([0, 1], [0, 1], color="0.7", linewidth=1)
+        for bins, name, colour in ((before, "raw", "tab:red"), (after, "tempered", "tab:blue")):
+            confidence, accuracy, frames = bins.curve()
+            axis.plot(confidence, accuracy, marker="o", markersize=3, color=colour, linewidth=1,
+                      label=f"{name}: ECE {bins.ece():.1f}")
+        axis.set_xlim(0, 1)
+        axis.set_ylim(0, 1)
+        axis.set_xlabel("confidence (max marginal)", fontsize=8)
+        axis.set_title(method, fontsize=9)
+        axis.legend(fontsize=7, loc="upper left")
+    axes[0][0].set_ylabel("accuracy of the arg-max class", fontsize=8)
+    figure.suptitle(title, fontsize=9)
     return _save(figure, out)
 
 

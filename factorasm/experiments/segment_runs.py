@@ -32,6 +32,7 @@ from factorasm.experiments.segmentation import (
 )
 from factorasm.text import counted
 from factorasm.pipelines.segmenter import Segmenter, SegmenterSettings, fit_segmenter, load_segmenter, save_segmenter
+from factorasm.pipelines.selection import SettingsGrid
 
 Progress = Callable[[str], None]
 LAYOUTS = ("scores", "ikea-asm")
@@ -77,11 +78,13 @@ class SegmentRun:
     wrote: tuple[str, ...]
 
     def lines(self) -> list[str]:
-        """The summary table (per method: accuracy over frames, edit, pooled F1@k), then where
-        the results are."""
-        header = ["method", "videos", "accuracy", "edit", *(f"F1@{k}" for k in THRESHOLDS)]
+        """The summary table (per method: accuracy over frames, edit, pooled F1@k, the ECE of
+        the marginals before and after the temperature), then where the results are."""
+        header = ["method", "videos", "accuracy", "edit", *(f"F1@{k}" for k in THRESHOLDS), "ECE_raw", "ECE"]
         table = [header] + [[row["method"], str(row["videos"]), f"{row['accuracy']:.1f}", f"{row['edit']:.1f}",
-                             *(f"{row[f'f1@{k}']:.1f}" for k in THRESHOLDS)] for row in self.rows]
+                             *(f"{row[f'f1@{k}']:.1f}" for k in THRESHOLDS),
+                             *(f"{row[k]:.1f}" if row[k] == row[k] else "-" for k in ("ece_raw", "ece"))]
+                            for row in self.rows]
         shown = text_table(table).splitlines() if self.rows else ["no labelled video: no metrics"]
         return [*shown, f"results in {self.out} ({', '.join([*self.wrote, 'predictions/'])})"]
 
@@ -89,17 +92,21 @@ class SegmentRun:
 def segment_crossval(dataset: ScoredDataset, out: str | Path | None = None, settings: SegmenterSettings | None = None,
                      folds: str | int = "loo", methods: Sequence[str] = DEFAULT_METHODS,
                      executor: Executor | None = None, overwrite: bool = False, resume: bool = False,
-                     plots: bool = True, progress: Progress = lambda message: None) -> SegmentRun:
+                     plots: bool = True, progress: Progress = lambda message: None, fold_seed: int = 0,
+                     marginals: bool = True, selection: SettingsGrid | None = None) -> SegmentRun:
     """Cross-validate ``methods`` on ``dataset`` into ``out`` (default ``runs/segment/NAME``,
-    :func:`run_name`), claimed once the methods are checked; the folds run on ``executor``
-    (entered by the caller; default this process)."""
+    :func:`run_name`), claimed once the methods are checked; the folds (k of them drawn by
+    ``fold_seed``; each choosing its settings from ``selection`` where given) run on
+    ``executor`` (entered by the caller; default this process)."""
     methods = check_methods(methods)
     out = claim_folder(out if out is not None else DEFAULT_RUNS / "segment" / run_name(dataset), overwrite, resume,
                        inputs=[dataset.source])
     progress(f"{counted(len(dataset.videos), 'video')}, {counted(len(dataset.labels), 'class')}, background: "
              f"{'none' if dataset.background is None else dataset.labels[dataset.background]}")
-    rows = cross_validate(dataset, out, settings, folds, methods, executor, resume, plots, progress)
-    return SegmentRun(out, rows, ("summary.csv", "per_video.csv", *(("plots/",) if plots else ())))
+    rows = cross_validate(dataset, out, settings, folds, methods, executor, resume, plots, progress, fold_seed, marginals,
+                          selection)
+    return SegmentRun(out, rows, ("summary.csv", "per_video.csv", *(("marginals/",) if marginals else ()),
+                                  *(("plots/",) if plots else ())))
 
 
 def fit_and_save_segmenter(dataset: ScoredDataset, save: str | Path, settings: SegmenterSettings | None = None,
@@ -126,4 +133,4 @@ def apply_saved_segmenter(pipeline: str | Path, dataset: ScoredDataset, out: str
     default = DEFAULT_RUNS / "segment" / f"{Path(pipeline).resolve().name}-{run_name(dataset)}"
     out = claim_folder(out if out is not None else default, overwrite, inputs=[pipeline, dataset.source])
     rows = apply_segmenter(segmenter, dataset, out, progress)
-    return SegmentRun(out, rows, ("apply.json", *(("summary.csv", "per_video.csv") if rows else ())))
+    return SegmentRun(out, rows, ("apply.json", "marginals/", *(("summary.csv", "per_video.csv") if rows else ())))

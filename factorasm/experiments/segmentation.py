@@ -1,25 +1,31 @@
-"""``factorasm segment``: cross-validated segmentation of framewise classifier scores, with the
-raw argmax and an hmmlearn HMM beside the semi-Markov segmenter, and applying a saved segmenter.
+"""``factorasm segment``: cross-validated segmentation of framewise classifier scores, the
+semi-Markov segmenter beside the rungs of a baseline ladder (:data:`~factorasm.experiments.segment_folds.METHODS`),
+and applying a saved segmenter.
 
 :func:`cross_validate` splits the labelled videos into folds (:func:`fold_videos`: every video
-alone, ``"loo"``, or ``K`` round-robin groups), fits each method on the other videos only
+alone, ``"loo"``, or ``K`` groups dealt from the sorted video names by ``fold_seed``), fits each method on the other videos only
 (:func:`run_fold`: nothing of a test video reaches its fold's fit), and writes to ``out``:
 
 - ``config.json``: the data, the settings, the folds and the library versions;
-- ``folds/fold_NNN.json`` and ``.npz``: each fold's test videos, what it fitted and its
-  predictions, written as the fold finishes (a crashed run keeps them; ``resume`` skips them);
+- ``folds/fold_NNN.json`` and ``.npz``: each fold's test videos, what it fitted, its
+  predictions and its calibration bins, written as the fold finishes (a crashed run keeps them;
+  ``resume`` skips them);
+- ``marginals/METHOD/VIDEO.npy``: (T, C) float32 per-frame posterior marginals at the method's
+  fitted temperature (:mod:`~factorasm.experiments.segment_folds`), unless ``marginals=False``;
 - ``summary.csv``: per method, accuracy over all frames, edit (mean over videos) and F1@10/25/50
   pooled over the dataset (MS-TCN's evaluation, Abu Farha and Gall, CVPR 2019), then the
-  per-video means of accuracy and F1 (columns ``*_video_mean``); the background class is left
-  out of edit and F1;
+  per-video means of accuracy and F1 (columns ``*_video_mean``), and the expected calibration
+  error of the marginals before and after the temperature (``ece_raw``, ``ece``) with the
+  median temperature over folds; the background class is left out of edit and F1;
 - ``per_video.csv``: every metric per video and method;
 - ``predictions/METHOD/VIDEO.txt``: one predicted class name per frame (the ground-truth layout
   of :mod:`factorasm.data.readers.scores`), ``/`` in video names written ``__``;
-- ``plots/VIDEO.png``: the true and predicted timelines of every method.
+- ``plots/VIDEO.png``: the true and predicted timelines of every method; ``plots/reliability.png``
+  the reliability diagram of every method's marginals, before and after the temperature.
 
 :func:`apply_segmenter` decodes every video of a dataset, labelled or not, with a saved
 segmenter and writes ``apply.json`` (what was decoded) and the same predictions (and metrics
-where labels exist).
+where labels exist) and marginals, at the segmenter's temperature.
 """
 
 from __future__ import annotations
@@ -27,92 +33,41 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from factorasm.data.readers.scores import ScoredDataset, ScoredVideo
-from factorasm.errors import FactorasmError
 from factorasm.pipelines.grid import grid_edge_warning
-from factorasm.pipelines.baselines import argmax_labels, fit_counted_hmm, hmmlearn_model
+from factorasm.pipelines.baselines import hmmlearn_model
 from factorasm.executors import Executor
+from factorasm.evaluation.calibration import ReliabilityBins, tempered
 from factorasm.evaluation.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
 from factorasm.files import atomic_write, csv_text, library_versions
 from factorasm.text import counted
-from factorasm.pipelines.segmenter import Segmenter, SegmenterSettings, fit_segmenter
-from factorasm.segmental import labels_to_segments
+from factorasm.experiments.segment_folds import DEFAULT_METHODS, METHODS, SegmentRunError, run_fold
+from factorasm.pipelines.segmenter import Segmenter, SegmenterSettings
+from factorasm.pipelines.selection import SettingsGrid, deal_folds
 
-METHODS = ("argmax", "hmm", "semi-markov", "true-boundaries")
-"""``true-boundaries`` is a diagnostic, not a competitor: it reads the test video's true segment
-boundaries and labels each segment with the class of the highest summed score, i.e. what the
-classifier's evidence alone gives when the segmentation is known."""
-DEFAULT_METHODS = METHODS[:3]
 Progress = Callable[[str], None]
 THRESHOLDS = (10, 25, 50)
 
 
-class SegmentRunError(FactorasmError):
-    """A segmentation run that cannot start or finish; the message says why."""
-
-
-def fold_videos(num_videos: int, folds: str | int) -> list[list[int]]:
-    """Test-video indices per fold: ``"loo"`` one fold per video, an integer ``K >= 2`` the
-    round-robin groups ``{k, k + K, ...}``. Needs two videos or more."""
+def fold_videos(names: Sequence[str], folds: str | int, seed: int = 0) -> list[list[int]]:
+    """Test-video indices (into ``names``) per fold: ``"loo"`` one fold per video (in ``names``
+    order), an integer ``K >= 2`` the sorted names dealt into ``K`` groups by ``seed``
+    (:func:`~factorasm.pipelines.selection.deal_folds`: never dependent on the order a reader
+    lists the videos in). Needs two videos or more."""
+    num_videos = len(names)
     if num_videos < 2:
         raise SegmentRunError(f"cross-validation needs at least 2 labelled videos, got {num_videos}")
     if folds == "loo":
         return [[k] for k in range(num_videos)]
     if not isinstance(folds, int) or not 2 <= folds <= num_videos:
         raise SegmentRunError(f"folds must be 'loo' or an integer 2..{num_videos} (the labelled videos), got {folds!r}")
-    return [list(range(k, num_videos, folds)) for k in range(folds)]
-
-
-def run_fold(dataset: ScoredDataset, test: Sequence[int], settings: SegmenterSettings,
-             methods: Sequence[str]) -> dict[str, object]:
-    """Fit ``methods`` on every video of ``dataset`` but ``test`` and predict the ``test`` ones:
-    ``{"fitted": {...}, "predictions": {method: [(T_v,) labels per test video]}, "seconds": {...}}``."""
-    training = [v for k, v in enumerate(dataset.videos) if k not in set(test)]
-    tested = [dataset.videos[k] for k in test]
-    predictions: dict[str, list[NDArray[np.intp]]] = {}
-    fitted: dict[str, object] = {}
-    seconds: dict[str, float] = {}
-    for method in methods:
-        start = time.perf_counter()
-        if method == "argmax":
-            predictions[method] = [argmax_labels(v.log_scores) for v in tested]
-        elif method == "true-boundaries":
-            predictions[method] = [true_boundary_labels(v) for v in tested]
-        elif method == "hmm":
-            hmm = fit_counted_hmm(training, len(dataset.labels), dataset.background, settings)
-            fitted["hmm_weight"] = hmm.weight
-            predictions[method] = [hmm.predict(v.log_scores, settings.floor) for v in tested]
-        else:
-            segmenter = fit_segmenter(training, dataset.labels, dataset.background, settings)
-            fitted["semi-markov"] = describe(segmenter)
-            predictions[method] = [segmenter.predict(v.log_scores) for v in tested]
-        seconds[method] = time.perf_counter() - start
-    return {"fitted": fitted, "predictions": predictions, "seconds": seconds}
-
-
-def true_boundary_labels(video: ScoredVideo) -> NDArray[np.intp]:
-    """(T,): each true segment labelled with the class of its highest summed log-score (the
-    ``true-boundaries`` diagnostic of :data:`METHODS`)."""
-    if video.truth is None:
-        raise SegmentRunError(f"video {video.name!r}: true-boundaries needs its labels")
-    predicted = np.empty_like(video.truth)
-    for segment in labels_to_segments(video.truth):
-        frames = slice(segment.start, segment.end + 1)
-        predicted[frames] = int(np.argmax(video.log_scores[frames].sum(axis=0)))
-    return predicted
-
-
-def describe(segmenter: Segmenter) -> dict[str, object]:
-    """What a fitted segmenter chose, JSON-ready."""
-    return {"duration_family": segmenter.duration_family, "w_obs": segmenter.crf.w_obs, "w_seq": segmenter.crf.w_seq,
-            "w_dur": segmenter.crf.w_dur, "bias": segmenter.bias.tolist(), **segmenter.fitted}
+    return deal_folds(names, folds, seed)
 
 
 def check_methods(methods: Sequence[str]) -> tuple[str, ...]:
@@ -120,7 +75,7 @@ def check_methods(methods: Sequence[str]) -> tuple[str, ...]:
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:
         raise SegmentRunError(f"unknown methods {unknown or 'none'}; choose from {', '.join(METHODS)}")
-    if "hmm" in methods:
+    if {"hmm", "hmm-blocks"} & set(methods):
         hmmlearn_model(1)  # raises, naming the extra to install, before any fold starts
     return tuple(dict.fromkeys(methods))
 
@@ -134,9 +89,11 @@ def video_digest(video: ScoredVideo) -> str:
 
 def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterSettings | None = None,
                    folds: str | int = "loo", methods: Sequence[str] = DEFAULT_METHODS, executor: Executor | None = None,
-                   resume: bool = False, plots: bool = True, progress: Progress = lambda message: None) -> list[dict]:
+                   resume: bool = False, plots: bool = True, progress: Progress = lambda message: None,
+                   fold_seed: int = 0, marginals: bool = True, selection: SettingsGrid | None = None) -> list[dict]:
     """Run the cross-validation of the module docstring on ``executor`` (entered by the caller;
-    default this process); returns the ``summary.csv`` rows."""
+    default this process), each fold choosing its settings from ``selection`` by nested
+    cross-validation on its training videos where given; returns the ``summary.csv`` rows."""
     settings = settings or SegmenterSettings()
     methods = check_methods(methods)
     unlabelled = [v.name for v in dataset.videos if not v.labelled]
@@ -145,25 +102,28 @@ def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterS
                               f"{', '.join(unlabelled[:5])}{' ...' if len(unlabelled) > 5 else ''} (add them, or "
                               f"decode them with a saved segmenter: --pipeline)")
     out = Path(out)
-    plan = fold_videos(len(dataset.videos), folds)
+    plan = fold_videos([v.name for v in dataset.videos], folds, fold_seed)
     config = {"data": str(Path(dataset.source).resolve()), "classifier": dataset.classifier,
               "labels": list(dataset.labels), "background": dataset.background,
               "videos": [v.name for v in dataset.videos], "digests": [video_digest(v) for v in dataset.videos],
-              "folds": folds,
-              "methods": list(methods), "settings": dataclasses.asdict(settings), "versions": library_versions()}
+              "folds": folds, "fold_seed": fold_seed if folds != "loo" else None,
+              "methods": list(methods), "settings": dataclasses.asdict(settings), "marginals": marginals,
+              "selection": None if selection is None else selection.to_json(),
+              "versions": library_versions()}
     _start_folder(out, config, resume)
     todo = [k for k, test in enumerate(plan) if not _fold_done(out, k, dataset, test)]
     progress(f"{counted(len(plan), 'fold')} of {counted(len(dataset.videos), 'video')} "
              f"({len(plan) - len(todo)} done before), methods {', '.join(methods)}")
     failures = []
     bar = _bar(len(todo), "folds")
-    for position, result in (executor or Executor()).run(run_fold, [(dataset, plan[k], settings, methods) for k in todo]):
+    for position, result in (executor or Executor()).run(run_fold, [(dataset, plan[k], settings, methods, selection)
+                                                                                for k in todo]):
         fold = todo[position]
         if isinstance(result, Exception):
             failures.append((fold, result))
             progress(f"fold {fold} failed: {type(result).__name__}: {result}")
         else:
-            _write_fold(out, fold, [dataset.videos[k].name for k in plan[fold]], result)
+            _write_fold(out, fold, [dataset.videos[k].name for k in plan[fold]], result, marginals)
         bar.update()
     bar.close()
     if failures:
@@ -174,8 +134,7 @@ def cross_validate(dataset: ScoredDataset, out: str | Path, settings: SegmenterS
                               f"{type(error).__name__}: {error}") from error
     _warn_at_grid_edge(out, len(plan), settings, progress)
     predicted = _read_predictions(out, plan, dataset, methods)
-    rows = write_results(out, dataset, predicted, plots, progress)
-    return rows
+    return write_results(out, dataset, predicted, plots, progress, _read_calibration(out, len(plan)))
 
 
 def _warn_at_grid_edge(out: Path, folds: int, settings: SegmenterSettings, progress: Progress) -> None:
@@ -206,25 +165,42 @@ def apply_segmenter(segmenter: Segmenter, dataset: ScoredDataset, out: str | Pat
     if segmenter.classifier and segmenter.classifier != dataset.classifier:
         progress(f"warning: the segmenter was fitted on {segmenter.classifier!r} scores ({segmenter.data}); "
                  f"these are {dataset.classifier!r} scores")
+    seen = [v.name for v in dataset.videos if v.labelled and v.name in set(segmenter.trained_on)]
+    if seen:
+        progress(f"warning: the segmenter was fitted on {counted(len(seen), 'of these labelled video')} "
+                 f"({', '.join(seen[:3])}{' ...' if len(seen) > 3 else ''}): their metrics are not held-out figures "
+                 f"(apply.json lists them)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "apply.json", json.dumps({"data": str(Path(dataset.source).resolve()),
                                                  "classifier": dataset.classifier, "segmenter_trained_on":
-                                                 list(segmenter.trained_on), "versions": library_versions()}, indent=1))
+                                                 list(segmenter.trained_on), "labelled_videos_it_was_fitted_on": seen,
+                                                 "versions": library_versions()}, indent=1))
     bar = _bar(len(dataset.videos), "videos")
     predicted = {}
+    before, after = ReliabilityBins.empty(), ReliabilityBins.empty()
     for video in dataset.videos:
         predicted[video.name] = {"semi-markov": segmenter.predict(video.log_scores)}
+        raw = segmenter.marginals(video.log_scores, calibrated=False)
+        calibrated = tempered(raw, segmenter.temperature)
+        save_array(out / "marginals" / "semi-markov" / f"{_file_name(video.name)}.npy", calibrated.astype(np.float32))
+        if video.labelled:
+            before, after = before + ReliabilityBins.of(raw, video.truth), after + ReliabilityBins.of(calibrated, video.truth)
         bar.update()
     bar.close()
     progress(f"decoded {counted(len(predicted), 'video')}")
-    return write_results(out, dataclasses.replace(dataset, background=segmenter.background), predicted, False, progress)
+    calibration = {"semi-markov": MethodCalibration(before, after, (segmenter.temperature,))}
+    return write_results(out, dataclasses.replace(dataset, background=segmenter.background), predicted, False, progress,
+                         calibration)
 
 
 def write_results(out: Path, dataset: ScoredDataset, predicted: dict[str, dict[str, NDArray[np.intp]]],
-                  plots: bool, progress: Progress) -> list[dict]:
+                  plots: bool, progress: Progress,
+                  calibration: Mapping[str, MethodCalibration] | None = None) -> list[dict]:
     """Write ``predictions/``, and over the labelled videos ``per_video.csv``, ``summary.csv``
-    and (``plots``) ``plots/``; returns the summary rows."""
+    (with the ``calibration`` columns of the methods it holds) and (``plots``) ``plots/``;
+    returns the summary rows."""
+    calibration = calibration or {}
     methods = list(next(iter(predicted.values())))
     for method in methods:
         folder = out / "predictions" / method
@@ -252,12 +228,20 @@ def write_results(out: Path, dataset: ScoredDataset, predicted: dict[str, dict[s
         row["accuracy_video_mean"] = float(np.mean([accuracy(p, t) for p, t in zip(preds, truths)]))
         row.update({f"f1@{k}_video_mean": float(np.mean([f1_at_k(p, t, k, background) for p, t in zip(preds, truths)]))
                     for k in THRESHOLDS})
+        nan = float("nan")
+        row.update(calibration[method].columns() if method in calibration
+                   else {"ece_raw": nan, "ece": nan, "temperature": nan})
         rows.append(row)
     atomic_write(out / "per_video.csv", csv_text(per_video))
     header = list(rows[0])
     atomic_write(out / "summary.csv", csv_text([header, *[[_cell(r[h]) for h in header] for r in rows]]))
     if plots:
         _plot_all(out / "plots", dataset, labelled, predicted, progress)
+        if calibration:
+            from factorasm.experiments.plots import plot_reliability
+
+            plot_reliability({m: (c.before, c.after) for m, c in calibration.items()}, out / "plots" / "reliability.png",
+                             title=dataset.classifier)
     return rows
 
 
@@ -321,14 +305,58 @@ def _fold_done(out: Path, fold: int, dataset: ScoredDataset, test: Sequence[int]
         return False  # unreadable: run the fold again
 
 
-def _write_fold(out: Path, fold: int, test: list[str], result: dict[str, object]) -> None:
+def _write_fold(out: Path, fold: int, test: list[str], result: dict[str, object], marginals: bool) -> None:
+    """The fold's marginals (``marginals``), predictions and, last (it marks the fold done), its json."""
     path = _fold_path(out, fold)
+    if marginals:
+        for method, per_video in result["marginals"].items():
+            for name, values in zip(test, per_video):
+                save_array(out / "marginals" / method / f"{_file_name(name)}.npy", values)
     arrays = {f"{method}__{k}": labels for method, per_video in result["predictions"].items()
               for k, labels in enumerate(per_video)}
     np.savez(path.with_suffix(".tmp.npz"), **arrays)
     path.with_suffix(".tmp.npz").replace(path.with_suffix(".npz"))
     atomic_write(path.with_suffix(".json"), json.dumps({"fold": fold, "test": test, "fitted": result["fitted"],
+                                                        "calibration": result["calibration"],
                                                         "seconds": result["seconds"]}, indent=1))
+
+
+def save_array(path: Path, values: NDArray) -> None:
+    """``np.save`` to a temporary file beside ``path``, renamed into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.stem}.tmp.npy")
+    np.save(temporary, values)
+    temporary.replace(path)
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodCalibration:
+    """A method's reliability bins over the test videos, before and after its temperatures (one
+    per fold)."""
+
+    before: ReliabilityBins
+    after: ReliabilityBins
+    temperatures: tuple[float, ...]
+
+    def columns(self) -> dict[str, float]:
+        """The summary columns: ``ece_raw``, ``ece`` (percent) and the median ``temperature``."""
+        return {"ece_raw": self.before.ece(), "ece": self.after.ece(), "temperature": float(np.median(self.temperatures))}
+
+
+def _read_calibration(out: Path, folds: int) -> dict[str, MethodCalibration]:
+    """Every method's :class:`MethodCalibration`, summed over the folds' json files."""
+    summed: dict[str, MethodCalibration] = {}
+    for fold in range(folds):
+        for method, saved in json.loads(_fold_path(out, fold).with_suffix(".json").read_text()).get("calibration", {}).items():
+            before, after = ReliabilityBins.from_json(saved["before"]), ReliabilityBins.from_json(saved["after"])
+            if method in summed:
+                known = summed[method]
+                before, after = known.before + before, known.after + after
+                temperatures = (*known.temperatures, saved["temperature"])
+            else:
+                temperatures = (saved["temperature"],)
+            summed[method] = MethodCalibration(before, after, temperatures)
+    return summed
 
 
 def _read_predictions(out: Path, plan: list[list[int]], dataset: ScoredDataset,

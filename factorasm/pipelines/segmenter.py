@@ -30,7 +30,10 @@ the decoded block labels back to frames. Everything is fitted on the training vi
 4. ``w_frame`` from ``w_frame_grid`` (default :data:`W_FRAME_GRID`) by the training videos'
    segmentation score (the mean of the per-video edit score and the pooled F1@50, background
    excluded) under Viterbi decoding; or, with ``learn_w_obs``, the CRF's ``w_obs`` by the CLL
-   of step 3 together with ``b`` and ``w_dur``.
+   of step 3 together with ``b`` and ``w_dur``;
+5. a temperature for the per-frame posterior marginals (:meth:`Segmenter.marginals`), by the
+   negative log-likelihood of the true frame labels on the videos of step 3
+   (:func:`~factorasm.evaluation.calibration.fit_temperature`); decoding does not use it.
 
 Why ``w_frame`` is not learned by the CLL as well (``learn_w_obs`` does it, for comparison): a
 framewise classifier's consecutive frames are far from independent, so the CLL is maximised by a
@@ -59,6 +62,7 @@ from numpy.typing import NDArray
 
 from factorasm.data.readers.scores import ScoredVideo
 from factorasm.errors import SegmentalInputError
+from factorasm.evaluation.calibration import fit_temperature, tempered
 from factorasm.evaluation.metrics import edit_score, pooled_f1_at_k
 from factorasm.files import library_versions
 from factorasm.pipelines.files import PipelineError, read_fitted, read_segmental, write_fitted
@@ -68,6 +72,7 @@ from factorasm.segmental import (
     fit_crf,
     fit_duration_log_prob,
     labels_to_segments,
+    marginals,
 )
 from factorasm.segmental.learning import fit_weights
 
@@ -162,6 +167,19 @@ class Segmenter:
         blocks = self.crf.decode(self.block_scores(log_scores))
         return expand(blocks, self.settings.downsample, len(log_scores))
 
+    @property
+    def temperature(self) -> float:
+        """The fitted temperature of the marginals (step 5; 1 for segmenters saved before it)."""
+        return float(self.fitted.get("temperature", 1.0))
+
+    def marginals(self, log_scores: NDArray[np.float64], calibrated: bool = True) -> NDArray[np.float64]:
+        """(T, C) posterior P(frame t is in class c) of a (T, C) array of log-scores: the CRF's
+        block marginals repeated over each block's frames, at the fitted :attr:`temperature`
+        (``calibrated``) or as the model gives them."""
+        blocks = marginals(self.crf, self.block_scores(log_scores))
+        frames = np.repeat(blocks, self.settings.downsample, axis=0)[:len(log_scores)]
+        return tempered(frames, self.temperature) if calibrated else frames
+
     def save(self, path: str | Path, overwrite: bool = False) -> Path:
         """Write the segmenter to the folder ``path`` (module docstring), atomically. An existing
         folder is refused unless ``overwrite``, and a folder that is not a pipeline's always."""
@@ -234,10 +252,12 @@ def fit_segmenter(videos: Sequence[ScoredVideo], labels: Sequence[str], backgrou
              + ", ".join(f"{k} {v if v is None else round(v, 1)}" for k, v in family_scores.items()) + ")")
     crf, bias, history = _learn_bias_and_durations(crf, scores, truth, settings)
     fitted: dict[str, object] = {"duration_log_likelihood": family_scores, "cll_history": history}
+    names = tuple(v.name for v in videos)
     if settings.learn_w_obs:
         progress(f"w_frame {crf.w_obs / size:g} (learned by the CLL)")
-        return Segmenter(tuple(labels), background, crf, bias, settings, family, tuple(v.name for v in videos),
-                         {**fitted, "w_frame": crf.w_obs / size})
+        segmenter = Segmenter(tuple(labels), background, crf, bias, settings, family, names,
+                              {**fitted, "w_frame": crf.w_obs / size})
+        return _with_temperature(segmenter, videos, progress)
     choice = {}
     for weight in settings.w_frame_grid:
         model = crf.with_weights(w_obs=weight * size)
@@ -246,8 +266,25 @@ def fit_segmenter(videos: Sequence[ScoredVideo], labels: Sequence[str], backgrou
     progress(f"w_frame {best:g} (training objective per grid value: "
              + ", ".join(f"{k:g} {v:.1f}" for k, v in choice.items()) + ")")
     fitted.update({"w_frame_objective": {repr(k): v for k, v in choice.items()}, "w_frame": best})
-    return Segmenter(tuple(labels), background, crf.with_weights(w_obs=best * size), bias, settings, family,
-                     tuple(v.name for v in videos), fitted)
+    segmenter = Segmenter(tuple(labels), background, crf.with_weights(w_obs=best * size), bias, settings, family,
+                          names, fitted)
+    return _with_temperature(segmenter, videos, progress)
+
+
+def learning_videos(count: int, settings: SegmenterSettings) -> NDArray[np.intp]:
+    """Positions (ascending) of the at most ``settings.learn_videos`` training videos, of
+    ``count``, that the CLL learning and the temperatures use: a choice seeded by ``settings.seed``."""
+    rng = np.random.default_rng(settings.seed)
+    return np.sort(rng.choice(count, min(settings.learn_videos, count), replace=False))
+
+
+def _with_temperature(segmenter: Segmenter, videos: Sequence[ScoredVideo], progress: Progress) -> Segmenter:
+    """``segmenter`` with the temperature of step 5 in its ``fitted``."""
+    chosen = [videos[k] for k in learning_videos(len(videos), segmenter.settings)]
+    temperature = fit_temperature([segmenter.marginals(v.log_scores, calibrated=False) for v in chosen],
+                                  [v.truth for v in chosen])
+    progress(f"marginals' temperature {temperature:.3g}")
+    return dataclasses.replace(segmenter, fitted={**segmenter.fitted, "temperature": temperature})
 
 
 def choose_duration_family(truth: Sequence[NDArray[np.intp]], num_classes: int,
@@ -287,8 +324,7 @@ def _learn_bias_and_durations(crf: SemiMarkovCRF, scores: list[NDArray[np.float6
     bias = torch.zeros(crf.num_states, dtype=torch.float64, requires_grad=True)
     if not settings.learn_bias and not learn:
         return crf, bias.detach().numpy(), []
-    rng = np.random.default_rng(settings.seed)
-    chosen = np.sort(rng.choice(len(scores), min(settings.learn_videos, len(scores)), replace=False))
+    chosen = learning_videos(len(scores), settings)
     tensors = [torch.as_tensor(scores[k]) for k in chosen]
     parameters = [bias] if settings.learn_bias else []
     result = fit_weights(crf, (lambda: [x + bias for x in tensors]) if settings.learn_bias else tensors,

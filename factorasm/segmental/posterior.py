@@ -94,11 +94,15 @@ class Posterior:
         return self._memo["ends"]
 
     def frames(self) -> Array:
-        """(B, T, S): P(frame t is in state s) (computed once; do not modify)."""
+        """(B, T, S): P(frame t is in state s) (computed once; do not modify): the segments
+        started by ``t`` less those ended before it. The difference of the two running sums is
+        exact to rounding in absolute terms (about 1e-11 at worst on long sequences, not relative
+        to a tiny probability), so that rounding is clipped to [0, 1]: no probability is
+        negative or above one."""
         if "frames" not in self._memo:
             frames = np.cumsum(self.starts(), axis=1)
             frames[:, 1:] -= np.cumsum(self.ends(), axis=1)[:, :-1]
-            self._memo["frames"] = np.where(self.valid[:, :, None], frames, 0.0)
+            self._memo["frames"] = np.where(self.valid[:, :, None], np.clip(frames, 0.0, 1.0), 0.0)
         return self._memo["frames"]
 
     def marginals(self) -> Marginals:

@@ -61,7 +61,7 @@ def test_console_entry_point_is_installed():
     assert result.returncode == 0 and "demo" in result.stdout and "bench" in result.stdout
 
 
-def test_bench_decode_prints_times_memory_and_the_reference_dp(capsys):
+def test_bench_decode_prints_times_memory_the_standard_and_the_reference_dp(capsys):
     assert main(["bench", "decode", "--frames", "48", "--states", "6", "--max-duration", "5", "--successors", "2",
                  "--batch", "4", "--repeats", "2", "--reference-sizes", "20x3x4", "--peer-sizes", "6", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
@@ -70,6 +70,11 @@ def test_bench_decode_prints_times_memory_and_the_reference_dp(capsys):
             figures = result["library"][case]
             assert 0 < figures[f"{method}_s"]["best"] <= figures[f"{method}_s"]["median"]
             assert figures[f"{method}_peak_mb"] >= 0
+        standard = result["standard"][case]
+        assert standard["log_partition_abs_difference"] < 1e-9 and standard["viterbi_score_abs_difference"] < 1e-9
+        assert standard["same_segmentation"] is True
+        assert standard["standard_over_ours_decode"] == pytest.approx(
+            standard["decode_s"]["best"] / result["library"][case]["decode_s"]["best"], rel=1e-2)
     assert result["batch"]["frames_each"] == 12 and result["batch"]["max_abs_difference"] < 1e-9
     sizes = [(r["T"], r["S"], r["D"]) for r in result["reference"]]
     assert sizes[:2] == [(20, 3, 4)] * 2 and [r["durations"] for r in result["reference"][:2]] == ["uniform", "table"]
@@ -117,7 +122,8 @@ def test_help_lists_every_shipped_model_and_shows_defaults_as_they_are_typed(cap
     assert f"(default {','.join(f'{w:g}' for w in W_OBS_GRID)})" in crossval and "default 0.002,0.005,0.01," in crossval
     assert "W_OBS_GRID" not in crossval and "(0." not in crossval and "default 30;" in crossval
     segment = help_of("segment", capsys)
-    assert "(default 0.025,0.05,0.1,0.2,0.4)" in segment and "default argmax,hmm,semi-markov" in segment
+    ladder = "default argmax,hmm,hmm-blocks,semi-markov-uniform,semi-markov"  # argparse may wrap after a hyphen
+    assert "(default 0.025,0.05,0.1,0.2,0.4)" in segment and ladder in segment.replace("- ", "-")
     assert "--w-obs-grid" not in segment  # segment's weights are per frame: --w-frame-grid
     calibrate = help_of("calibrate", capsys)
     assert "(default 100,101)" in calibrate and "mate_fraction=0.7,0.8 hand_occlusion=0.25,0.5" in calibrate
@@ -188,9 +194,9 @@ def test_segment_prints_its_table_to_stdout_and_lists_only_what_it_wrote(tmp_pat
     assert main([*common, "--folds", "2", "--methods", "argmax,semi-markov", "--no-plots", "--out", str(tmp_path / "cv")]) == 0
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
-    assert lines[0].split() == ["method", "videos", "accuracy", "edit", "F1@10", "F1@25", "F1@50"]
+    assert lines[0].split() == ["method", "videos", "accuracy", "edit", "F1@10", "F1@25", "F1@50", "ECE_raw", "ECE"]
     assert [line.split()[0] for line in lines[2:4]] == ["argmax", "semi-markov"]
-    assert lines[-1] == f"results in {tmp_path / 'cv'} (summary.csv, per_video.csv, predictions/)"
+    assert lines[-1] == f"results in {tmp_path / 'cv'} (summary.csv, per_video.csv, marginals/, predictions/)"
     assert "folds of" in captured.err and "results in" not in captured.err  # progress on stderr, results on stdout
     assert main([*common, "--save", str(tmp_path / "seg")]) == 0
     assert capsys.readouterr().out == f"segmenter fitted on 6 videos, saved to {tmp_path / 'seg'}\n"

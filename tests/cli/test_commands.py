@@ -80,17 +80,22 @@ def test_segment_reads_its_settings_from_the_flags_and_the_librarys_defaults(rec
     record(segment_runs, "read_scored_dataset", dataset)
     calls = record(segment_runs, "segment_crossval", SimpleNamespace(lines=lambda: ["table"]))
     assert main(["segment", "S", "--scores", "log", "--folds", "3", "--methods", "argmax,hmm", "--workers", "1",
-                 "--w-frame-grid", "0.5,0.25", "--downsample", "4", "--no-plots"]) == 0
+                 "--w-frame-grid", "0.5,0.25", "--downsample", "4", "--no-plots", "--fold-seed", "3"]) == 0
     (args, _), = calls
-    assert args[0] is dataset and args[3:5] == (3, ("argmax", "hmm")) and args[8] is False
+    assert args[0] is dataset and args[3:5] == (3, ("argmax", "hmm")) and args[8] is False and args[10] == 3
     assert args[2].w_frame_grid == (0.25, 0.5) and args[2].downsample == 4
     assert capsys.readouterr().out == "table\n"
     assert main(["segment", "S", "--scores", "log", "--workers", "1"]) == 0
     settings = calls[1][0][2]
+    assert calls[1][0][10] == 0 and calls[1][0][11] is True and calls[1][0][12] is None
+    assert main(["segment", "S", "--scores", "log", "--workers", "1", "--no-marginals", "--select", "downsample=10,25",
+                 "--select", "learn_bias=true,false", "--select-folds", "2"]) == 0
+    grid = calls[2][0][12]
+    assert calls[2][0][11] is False and grid.inner_folds == 2
+    assert dict(grid.values) == {"downsample": (10, 25), "learn_bias": (True, False)}
     assert settings.w_frame_grid == W_FRAME_GRID and settings.downsample == 10 and calls[1][0][4] == (
-        "argmax", "hmm", "semi-markov")
+        "argmax", "hmm", "hmm-blocks", "semi-markov-uniform", "semi-markov")
     for extra, message in ((["--save", "A", "--pipeline", "B"], "--save fits a segmenter and --pipeline applies one"),
-                           (["--pipeline", "B", "--background", "x"], "--background is the segmenter's"),
                            (["--save", "A", "--resume"], "--resume finishes a cross-validation run")):
         assert main(["segment", "S", "--scores", "log", *extra]) == 2
         assert message in capsys.readouterr().err

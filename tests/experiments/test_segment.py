@@ -13,13 +13,8 @@ import pytest
 from factorasm.data.readers.scores import ScoredDataset, ScoredVideo, read_scores, write_scores
 from factorasm.errors import DatasetFormatError, SegmentalInputError
 from factorasm.pipelines.files import PipelineError
-from factorasm.experiments.segmentation import (
-    SegmentRunError,
-    cross_validate,
-    fold_videos,
-    run_fold,
-    true_boundary_labels,
-)
+from factorasm.experiments.segment_folds import DEFAULT_METHODS, SegmentRunError, run_fold, true_boundary_labels
+from factorasm.experiments.segmentation import cross_validate, fold_videos
 from factorasm.pipelines.segmenter import (
     SegmenterSettings,
     block_means,
@@ -98,6 +93,8 @@ def _save_npy(path, change):
     (lambda f: _save_npy(f / "scores" / "v00.npy", lambda a: a.__setitem__((3, 1), np.inf)), "log",
      r"v00.npy, line 4, field 'reach': frame 3: score inf is \+inf"),
     (lambda f: None, "probabilities", r"v00.npy, line 1, field 'background': frame 0: score -[\d.]+ is outside \[0, 1\]"),
+    (lambda f: _save_npy(f / "scores" / "v01.npy", lambda a: a.__setitem__(slice(None), np.exp(a))), "log",
+     r"v01.npy, line 1, field '\(every row\)': every row lies in \[0, 1\] and sums to 1: these are probabilities"),
     (lambda f: (f / "groundTruth" / "v01.txt").write_text("reach\n" * 5 + "jump\n"), "log",
      r"v01.txt, line 6, field 'label': unknown class 'jump'; the classes of mapping.txt are: background, reach"),
     (lambda f: (f / "groundTruth" / "v01.txt").write_text("reach\n" * 200), "log",
@@ -168,9 +165,11 @@ def test_nothing_of_a_test_video_reaches_its_folds_fit():
     other = dataclasses.replace(other, truth=np.concatenate([np.full(200, 3), other.truth[200:]]).astype(np.intp))
     changed = dataclasses.replace(dataset, videos=(*dataset.videos[:2], other, *dataset.videos[3:]))
     settings = dataclasses.replace(FAST, learn_videos=4)  # a seeded subset of the 7 training videos
-    first = run_fold(dataset, [2], settings, ("hmm", "semi-markov"))
-    second = run_fold(changed, [2], settings, ("hmm", "semi-markov"))
-    assert json.dumps(first["fitted"]) == json.dumps(second["fitted"])  # bit for bit
+    first = run_fold(dataset, [2], settings, DEFAULT_METHODS)
+    second = run_fold(changed, [2], settings, DEFAULT_METHODS)
+    assert json.dumps(first["fitted"]) == json.dumps(second["fitted"])  # bit for bit, every rung
+    temperatures = [{m: c["temperature"] for m, c in run["calibration"].items()} for run in (first, second)]
+    assert temperatures[0] == temperatures[1] and set(temperatures[0]) == set(DEFAULT_METHODS)
     assert len(second["predictions"]["semi-markov"][0]) == 300
     leaky = run_fold(dataclasses.replace(changed, videos=(*changed.videos, other)), [2], settings, ("semi-markov",))
     assert json.dumps(leaky["fitted"]) != json.dumps(second["fitted"])  # the comparison can fail
@@ -192,6 +191,38 @@ def test_a_saved_segmenter_predicts_what_it_did_and_decodes_unlabelled_videos(tm
         load_segmenter(tmp_path / "seg")
 
 
+def test_applying_a_segmenter_says_which_videos_it_was_fitted_on_and_takes_its_own_background(tmp_path, capsys):
+    from factorasm.cli.main import main
+
+    dataset = simulated_dataset(4)
+    write_scores(dataset, tmp_path / "data")
+    assert main(["segment", str(tmp_path / "data"), "--scores", "log", "--background", "background",
+                 "--downsample", "3", "--w-frame-grid", "0.3,1", "--save", str(tmp_path / "seg")]) == 0
+    assert main(["segment", str(tmp_path / "data"), "--scores", "log", "--background", "background",
+                 "--pipeline", str(tmp_path / "seg"), "--out", str(tmp_path / "out")]) == 0
+    printed = capsys.readouterr()
+    assert "fitted on 4 of these labelled videos" in printed.err + printed.out
+    assert json.loads((tmp_path / "out" / "apply.json").read_text())["labelled_videos_it_was_fitted_on"] == [
+        "v00", "v01", "v02", "v03"]
+    applied = np.load(tmp_path / "out" / "marginals" / "semi-markov" / "v01.npy")
+    segmenter = load_segmenter(tmp_path / "seg")
+    np.testing.assert_allclose(applied, segmenter.marginals(dataset.videos[1].log_scores), atol=1e-6)
+    assert segmenter.temperature != 1.0  # fitted and saved
+    (row,) = list(csv.DictReader((tmp_path / "out" / "summary.csv").open()))
+    assert 0 <= float(row["ece"]) <= 100 and float(row["temperature"]) == pytest.approx(segmenter.temperature, abs=1e-3)
+    assert main(["segment", str(tmp_path / "data"), "--scores", "log", "--background", "reach",
+                 "--pipeline", str(tmp_path / "seg"), "--out", str(tmp_path / "out2")]) == 2
+    assert "fitted with background background" in capsys.readouterr().err
+    unseen = simulated_dataset(2, seed=9)
+    unseen = dataclasses.replace(unseen, videos=tuple(dataclasses.replace(v, name=f"new{k}")
+                                                      for k, v in enumerate(unseen.videos)))
+    write_scores(unseen, tmp_path / "new")
+    assert main(["segment", str(tmp_path / "new"), "--scores", "log", "--pipeline", str(tmp_path / "seg"),
+                 "--out", str(tmp_path / "out3")]) == 0
+    printed = capsys.readouterr()
+    assert "of these labelled video" not in printed.err + printed.out
+
+
 def test_fitting_refuses_unlabelled_videos_and_bad_settings():
     video = simulated_dataset(1).videos[0]
     with pytest.raises(SegmentalInputError, match="v00 has no labels"):
@@ -206,11 +237,38 @@ def test_fitting_refuses_unlabelled_videos_and_bad_settings():
                                    video.log_scores))
 
 
-def test_folds_are_leave_one_out_or_round_robin():
-    assert fold_videos(3, "loo") == [[0], [1], [2]]
-    assert fold_videos(5, 2) == [[0, 2, 4], [1, 3]]
+def test_folds_are_leave_one_out_or_dealt_from_the_sorted_names_by_a_seed():
+    names = ["c", "a", "e", "b", "d"]
+    assert fold_videos(names[:3], "loo") == [[0], [1], [2]]
+    folds = fold_videos(names, 2, seed=0)
+    assert sorted(k for fold in folds for k in fold) == list(range(5)) and sorted(map(len, folds)) == [2, 3]
+    assert all(fold == sorted(fold) for fold in folds)
+    by_name = [{names[k] for k in fold} for fold in folds]
+    shuffled = ["d", "b", "a", "e", "c"]  # the same videos listed in another reader's order
+    assert [{shuffled[k] for k in fold} for fold in fold_videos(shuffled, 2, seed=0)] == by_name
+    seeds = {tuple(frozenset(names[k] for k in fold) for fold in fold_videos(names, 2, seed)) for seed in range(8)}
+    assert len(seeds) > 1  # the seed draws the folds
     with pytest.raises(SegmentRunError, match="folds must be 'loo' or an integer 2..5"):
-        fold_videos(5, 6)
+        fold_videos(names, 6)
+    with pytest.raises(SegmentalInputError, match="video names repeat"):
+        fold_videos(["a", "a", "b"], 2)
+
+
+def test_the_same_data_listed_in_another_order_gives_the_same_figures(tmp_path):
+    dataset = simulated_dataset(6)
+    reordered = dataclasses.replace(dataset, videos=tuple(dataset.videos[k] for k in (3, 0, 4, 1, 5, 2)))
+    rows = cross_validate(dataset, tmp_path / "a", FAST, folds=3, methods=("argmax", "semi-markov"), plots=False)
+    again = cross_validate(reordered, tmp_path / "b", FAST, folds=3, methods=("argmax", "semi-markov"), plots=False)
+    assert [r.keys() for r in rows] == [r.keys() for r in again]
+    for row, other in zip(rows, again):  # means over videos summed in another order: equal to rounding
+        assert all(row[k] == pytest.approx(other[k], rel=1e-12) for k in row if k != "method")
+    for name in ("v00", "v04"):
+        assert ((tmp_path / "a" / "predictions" / "semi-markov" / f"{name}.txt").read_text()
+                == (tmp_path / "b" / "predictions" / "semi-markov" / f"{name}.txt").read_text())
+    # the control: folds by list position (the old round-robin) put other videos together
+    position = [{dataset.videos[k].name for k in range(f, 6, 3)} for f in range(3)]
+    reversed_position = [{reordered.videos[k].name for k in range(f, 6, 3)} for f in range(3)]
+    assert sorted(map(sorted, position)) != sorted(map(sorted, reversed_position))
 
 
 # ------------------------------------------------------------------------------ runs
@@ -218,11 +276,11 @@ def test_cross_validation_writes_every_method_and_resumes(tmp_path):
     dataset = simulated_dataset(6)
     out = tmp_path / "run"
     rows = cross_validate(dataset, out, FAST, folds=3, plots=True)
-    assert [r["method"] for r in rows] == ["argmax", "hmm", "semi-markov"]
+    assert [r["method"] for r in rows] == ["argmax", "hmm", "hmm-blocks", "semi-markov-uniform", "semi-markov"]
     by_method = {r["method"]: r for r in rows}
     assert by_method["semi-markov"]["edit"] > by_method["argmax"]["edit"]  # the noisy argmax over-segments
     summary = list(csv.DictReader((out / "summary.csv").open()))
-    assert float(summary[2]["f1@50"]) == pytest.approx(by_method["semi-markov"]["f1@50"], abs=1e-3)
+    assert float(summary[4]["f1@50"]) == pytest.approx(by_method["semi-markov"]["f1@50"], abs=1e-3)
     lines = (out / "predictions" / "semi-markov" / "v03.txt").read_text().split()
     assert len(lines) == 240 and set(lines) <= set(CLASSES)
     assert (out / "plots" / "v05.png").stat().st_size > 0
@@ -249,6 +307,28 @@ def test_cross_validation_writes_every_method_and_resumes(tmp_path):
         cross_validate(unlabelled, tmp_path / "other", FAST)
 
 
+def test_a_run_writes_every_methods_tempered_marginals_and_their_calibration(tmp_path):
+    dataset = simulated_dataset(6, signal=1.0)
+    rows = cross_validate(dataset, tmp_path / "run", FAST, folds=3, plots=True)
+    for method in DEFAULT_METHODS:
+        values = np.load(tmp_path / "run" / "marginals" / method / "v02.npy")
+        assert values.shape == (240, len(CLASSES)) and values.dtype == np.float32
+        np.testing.assert_allclose(values.sum(axis=1), 1.0, atol=1e-5)
+        assert (values >= 0).all()
+    argmax = np.load(tmp_path / "run" / "marginals" / "argmax" / "v02.npy").argmax(axis=1)
+    np.testing.assert_array_equal(argmax, dataset.videos[2].log_scores.argmax(axis=1))  # tempering keeps the argmax
+    fold = json.loads((tmp_path / "run" / "folds" / "fold_000.json").read_text())
+    for row in rows:
+        assert 0 <= row["ece"] <= 100 and 0 <= row["ece_raw"] <= 100
+        temperatures = sorted(json.loads((tmp_path / "run" / "folds" / f"fold_{k:03d}.json").read_text())
+                              ["calibration"][row["method"]]["temperature"] for k in range(3))
+        assert row["temperature"] == pytest.approx(temperatures[1])
+    assert sum(fold["calibration"]["semi-markov"]["after"]["frames"]) == 240 * 2  # the fold's two test videos
+    assert (tmp_path / "run" / "plots" / "reliability.png").stat().st_size > 0
+    cross_validate(dataset, tmp_path / "bare", FAST, folds=3, methods=["argmax"], plots=False, marginals=False)
+    assert not (tmp_path / "bare" / "marginals").exists()
+
+
 def test_a_weight_at_the_edge_of_its_grid_is_reported_once_counting_folds(tmp_path):
     messages = []
     cross_validate(simulated_dataset(6), tmp_path / "edge", dataclasses.replace(FAST, w_frame_grid=(50.0, 100.0)),
@@ -259,6 +339,29 @@ def test_a_weight_at_the_edge_of_its_grid_is_reported_once_counting_folds(tmp_pa
     cross_validate(simulated_dataset(6), tmp_path / "inside", dataclasses.replace(FAST, w_frame_grid=(1e-4, 0.3, 100.0)),
                    folds=3, methods=["semi-markov"], plots=False, progress=messages.append)
     assert not [m for m in messages if m.startswith("warning:")]
+
+
+def test_the_block_hmm_decodes_exactly_what_the_segmenter_decodes(monkeypatch):
+    """Rung 3 is given rung 5's inputs: its block means and its learned bias (the test fails if
+    the HMM rung decodes raw frames, or block means without the bias)."""
+    from factorasm.pipelines import baselines
+    from factorasm.segmental import SemiMarkovCRF
+
+    seen: dict[str, list[np.ndarray]] = {"hmm": [], "crf": []}
+    hmm_predict, crf_decode = baselines.CountedHMM.predict, SemiMarkovCRF.decode
+    monkeypatch.setattr(baselines.CountedHMM, "predict",
+                        lambda self, emissions: seen["hmm"].append(emissions) or hmm_predict(self, emissions))
+    monkeypatch.setattr(SemiMarkovCRF, "decode", lambda self, scores, *rest: (
+        seen["crf"].append(scores) if np.ndim(scores) == 2 else None) or crf_decode(self, scores, *rest))
+    dataset = simulated_dataset(5, signal=1.0)
+    result = run_fold(dataset, [4], FAST, ("hmm-blocks", "semi-markov"))
+    test_hmm, test_crf = seen["hmm"][-1], seen["crf"][-1]  # the held-out video's, decoded last
+    assert test_hmm.shape == (80, len(CLASSES))  # 240 frames in blocks of 3
+    np.testing.assert_array_equal(test_hmm, test_crf)
+    bias = np.array(result["fitted"]["semi-markov"]["bias"])
+    assert np.abs(bias).max() > 0.05  # a bias was learned, so dropping it would show
+    np.testing.assert_allclose(test_hmm - bias, block_means(dataset.videos[4].log_scores, 3, FAST.floor), atol=1e-12)
+    assert result["fitted"]["hmm-blocks"]["w_frame"] in {*FAST.w_frame_grid, 1.0}
 
 
 def test_the_observation_weight_can_be_learned_by_the_cll_instead_of_the_grid():

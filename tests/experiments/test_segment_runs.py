@@ -45,15 +45,15 @@ def test_the_cross_validation_lists_its_table_and_only_what_it_wrote(scores, tmp
     dataset = read_scored_dataset(scores, scores="log", background="background")
     run = segment_crossval(dataset, tmp_path / "cv", FAST, 2, METHODS, plots=False)
     lines = run.lines()
-    assert lines[0].split() == ["method", "videos", "accuracy", "edit", "F1@10", "F1@25", "F1@50"]
+    assert lines[0].split() == ["method", "videos", "accuracy", "edit", "F1@10", "F1@25", "F1@50", "ECE_raw", "ECE"]
     assert [line.split()[0] for line in lines[2:4]] == list(METHODS) and lines[2].split()[1] == "6"
     assert float(lines[3].split()[2]) == pytest.approx(run.rows[1]["accuracy"], abs=0.05)
-    assert lines[-1] == f"results in {tmp_path / 'cv'} (summary.csv, per_video.csv, predictions/)"
+    assert lines[-1] == f"results in {tmp_path / 'cv'} (summary.csv, per_video.csv, marginals/, predictions/)"
     assert not (tmp_path / "cv" / "plots").exists()
     with pytest.raises(OutputFolderError, match="pass --overwrite to replace it, --resume to finish the run there"):
         segment_crossval(dataset, tmp_path / "cv", FAST, 2, METHODS)
     again = segment_crossval(dataset, tmp_path / "cv", FAST, 2, METHODS, resume=True, plots=True)
-    assert again.rows == run.rows and again.lines()[-1].endswith("(summary.csv, per_video.csv, plots/, predictions/)")
+    assert again.rows == run.rows and again.lines()[-1].endswith("(summary.csv, per_video.csv, marginals/, plots/, predictions/)")
     assert (tmp_path / "cv" / "plots" / "v00.png").is_file()
     with pytest.raises(FactorasmError, match="unknown methods"):
         segment_crossval(dataset, tmp_path / "cv", FAST, 2, ("argmax", "crf"), overwrite=True)
@@ -76,6 +76,6 @@ def test_a_segmenter_is_fitted_on_the_labelled_videos_saved_and_applied_into_its
     assert applied.out == Path("runs/segment/seg-data")
     assert len((applied.out / "predictions" / "semi-markov" / "v04.txt").read_text().split()) == 240
     assert [row["videos"] for row in applied.rows] == [5]
-    assert applied.lines()[-1] == "results in runs/segment/seg-data (apply.json, summary.csv, per_video.csv, predictions/)"
+    assert applied.lines()[-1] == "results in runs/segment/seg-data (apply.json, marginals/, summary.csv, per_video.csv, predictions/)"
     with pytest.raises(OutputFolderError, match="or choose another --out$"):
         apply_saved_segmenter(tmp_path / "seg", read_scored_dataset(data, scores="log"))

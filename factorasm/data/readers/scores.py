@@ -163,10 +163,20 @@ def _read_score_file(path: Path, labels: tuple[str, ...], kind: str) -> NDArray[
             row, column = np.argwhere(bad)[0]
             raise DatasetFormatError(path, int(row) + first_line, labels[column],
                                      f"frame {row}: score {scores[row, column]} is {what}")
+    if kind == "log" and _holds_probabilities(scores):
+        raise DatasetFormatError(path, first_line, "(every row)", "every row lies in [0, 1] and sums to 1: these are "
+                                 "probabilities, not log-scores; pass --scores probabilities")
     if kind == "probabilities":
         with np.errstate(divide="ignore"):
             scores = np.log(np.clip(scores, 0.0, 1.0))
     return scores
+
+
+def _holds_probabilities(scores: NDArray[np.float64]) -> bool:
+    """Whether every row of a (T, C) array lies in [0, 1] and sums to 1 (to 1e-6): probabilities.
+    Log-scores cannot (every entry would be 0) and logits hardly ever do."""
+    inside = (scores >= -PROBABILITY_TOLERANCE) & (scores <= 1 + PROBABILITY_TOLERANCE)
+    return bool(inside.all() and np.allclose(scores.sum(axis=1), 1.0, atol=1e-6))
 
 
 def _read_score_csv(path: Path, labels: tuple[str, ...]) -> NDArray[np.float64]:
