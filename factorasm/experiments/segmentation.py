@@ -240,8 +240,8 @@ def write_results(out: Path, dataset: ScoredDataset, predicted: dict[str, dict[s
         if calibration:
             from factorasm.experiments.plots import plot_reliability
 
-            plot_reliability({m: (c.before, c.after) for m, c in calibration.items()}, out / "plots" / "reliability.png",
-                             title=dataset.classifier)
+            plot_reliability({m: (calibration[m].before, calibration[m].after) for m in methods if m in calibration},
+                             out / "plots" / "reliability.png", title=dataset.classifier)
     return rows
 
 
