@@ -132,14 +132,22 @@ def _calibrated(fitted: _Fitted, training: list[ScoredVideo], tested: list[Score
     if temperature is None:
         chosen = [training[k] for k in learning_videos(len(training), settings)]
         temperature = fit_temperature([fitted.marginals(v.log_scores) for v in chosen], [v.truth for v in chosen])
+    before, after, written = tempered_marginals(fitted.marginals, temperature, tested)
+    return {"temperature": temperature, "before": before.to_json(), "after": after.to_json()}, written
+
+
+def tempered_marginals(raw_marginals: Marginals, temperature: float, videos: Sequence[ScoredVideo]
+                       ) -> tuple[ReliabilityBins, ReliabilityBins, list[NDArray[np.float32]]]:
+    """Each video's (T, C) marginals at ``temperature`` (float32), and the labelled videos'
+    reliability bins before and after it."""
     before, after, written = ReliabilityBins.empty(), ReliabilityBins.empty(), []
-    for video in tested:
-        raw = fitted.marginals(video.log_scores)
+    for video in videos:
+        raw = raw_marginals(video.log_scores)
         calibrated = tempered(raw, temperature)
         written.append(calibrated.astype(np.float32))
         if video.truth is not None:
             before, after = before + ReliabilityBins.of(raw, video.truth), after + ReliabilityBins.of(calibrated, video.truth)
-    return {"temperature": temperature, "before": before.to_json(), "after": after.to_json()}, written
+    return before, after, written
 
 
 def true_boundary_labels(video: ScoredVideo) -> NDArray[np.intp]:

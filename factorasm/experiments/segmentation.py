@@ -43,11 +43,11 @@ from factorasm.data.readers.scores import ScoredDataset, ScoredVideo
 from factorasm.pipelines.grid import grid_edge_warning
 from factorasm.pipelines.baselines import hmmlearn_model
 from factorasm.executors import Executor
-from factorasm.evaluation.calibration import ReliabilityBins, tempered
+from factorasm.evaluation.calibration import ReliabilityBins
 from factorasm.evaluation.metrics import accuracy, edit_score, f1_at_k, pooled_f1_at_k
 from factorasm.files import atomic_write, csv_text, library_versions
 from factorasm.text import counted
-from factorasm.experiments.segment_folds import DEFAULT_METHODS, METHODS, SegmentRunError, run_fold
+from factorasm.experiments.segment_folds import DEFAULT_METHODS, METHODS, SegmentRunError, run_fold, tempered_marginals
 from factorasm.pipelines.segmenter import Segmenter, SegmenterSettings
 from factorasm.pipelines.selection import SettingsGrid, deal_folds
 
@@ -178,16 +178,14 @@ def apply_segmenter(segmenter: Segmenter, dataset: ScoredDataset, out: str | Pat
                                                  "versions": library_versions()}, indent=1))
     bar = _bar(len(dataset.videos), "videos")
     predicted = {}
-    before, after = ReliabilityBins.empty(), ReliabilityBins.empty()
     for video in dataset.videos:
         predicted[video.name] = {"semi-markov": segmenter.predict(video.log_scores)}
-        raw = segmenter.marginals(video.log_scores, calibrated=False)
-        calibrated = tempered(raw, segmenter.temperature)
-        save_array(out / "marginals" / "semi-markov" / f"{_file_name(video.name)}.npy", calibrated.astype(np.float32))
-        if video.labelled:
-            before, after = before + ReliabilityBins.of(raw, video.truth), after + ReliabilityBins.of(calibrated, video.truth)
         bar.update()
     bar.close()
+    before, after, written = tempered_marginals(lambda x: segmenter.marginals(x, calibrated=False),
+                                                segmenter.temperature, dataset.videos)
+    for video, values in zip(dataset.videos, written):
+        save_array(out / "marginals" / "semi-markov" / f"{_file_name(video.name)}.npy", values)
     progress(f"decoded {counted(len(predicted), 'video')}")
     calibration = {"semi-markov": MethodCalibration(before, after, (segmenter.temperature,))}
     return write_results(out, dataclasses.replace(dataset, background=segmenter.background), predicted, False, progress,
